@@ -1,0 +1,1 @@
+"""Setpoints, feedforward and feedback for flexible motion systems, as engine blocks."""
