@@ -1,0 +1,39 @@
+"""ltvff's engine: discrete-time block diagrams compiled into one numba loop.
+
+    from blocks import Diagram
+    d = Diagram()
+    d.add("src", "step")
+    d.add("plant", "lti", num=[1.0], den=[1.0, 1.0])
+    d.connect("src.y", "plant.u")
+    results = d.build(Ts=1e-3).run(t_end=5.0)
+    results["plant.y"]
+"""
+
+from .block import Block
+from .diagram import BlockHandle, Diagram, PortRef
+from .errors import BuildError, LtvffError, SimulationError
+from .params import REQUIRED, Param
+from .progress import Logger, ProgressBar
+from .registry import block_type, block_types, register
+from .results import Results
+from .system import Simulator, System
+
+__all__ = [
+    "REQUIRED",
+    "Block",
+    "BlockHandle",
+    "BuildError",
+    "Diagram",
+    "Logger",
+    "LtvffError",
+    "Param",
+    "PortRef",
+    "ProgressBar",
+    "Results",
+    "SimulationError",
+    "Simulator",
+    "System",
+    "block_type",
+    "block_types",
+    "register",
+]

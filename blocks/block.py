@@ -1,0 +1,188 @@
+"""The Block: an immutable description (ports, widths, feedthrough, rate, parameters) plus kernels.
+
+A block's behaviour is two pure numba kernels on float64 arrays,
+
+    output(t, p, x, u, y)   # write every output port from time, parameters, state and inputs
+    update(t, p, x, u)      # advance the state x in place to the next sample of the block
+
+where `p`, `u` and `y` are namedtuples with one array per parameter, input port and output
+port (`p.gain`, `u.force`, `y.position`) and `x` is the block's state vector. The built system
+owns every number; the block object holds none, so one block can serve many runs.
+"""
+
+from __future__ import annotations
+
+import inspect
+import keyword
+from collections.abc import Callable, Mapping
+from typing import Any, ClassVar
+
+import numba
+import numpy as np
+
+from .errors import BuildError
+from .params import Param, kernel_array, to_plain
+
+
+def _check_port_names(owner: str, ports: Mapping[str, int]) -> None:
+    for name, width in ports.items():
+        if not name.isidentifier() or keyword.iskeyword(name) or name.startswith("_"):
+            raise BuildError(f"port name {name!r} is not a public identifier", owner)
+        if not isinstance(width, int | np.integer) or width < 1:
+            raise BuildError(f"port {name!r} must have a positive integer width, got {width!r}")
+
+
+class Block:
+    """Base class of every block type; subclass it, declare Params, ports and kernels.
+
+    Class attributes give fixed structure (`inputs`, `outputs` as {port: width}, `state_size`,
+    `feedthrough` as {output: (inputs it depends on directly)}, None meaning every output on
+    every input); override the matching methods when the structure depends on parameters.
+    """
+
+    type_name: ClassVar[str] = ""
+    inputs: ClassVar[dict[str, int]] = {}
+    outputs: ClassVar[dict[str, int]] = {}
+    state_size: ClassVar[int] = 0
+    feedthrough: ClassVar[dict[str, tuple[str, ...]] | None] = None
+
+    output: ClassVar[Callable[..., None]]
+    update: ClassVar[Callable[..., None] | None] = None
+
+    def __init__(self, rate: int = 1, **values: Any) -> None:
+        self.rate = _check_rate(rate)
+        declared = self.declared_params()
+        unknown = sorted(set(values) - set(declared))
+        if unknown:
+            valid = ", ".join([*declared, "rate"]) or "rate only"
+            raise BuildError(f"unknown parameter {unknown[0]!r}; valid: {valid}", unknown[0])
+        resolved: dict[str, Any] = {}
+        for name, param in declared.items():
+            if name in values:
+                resolved[name] = param.validate(values[name])
+            elif param.required:
+                raise BuildError(f"missing parameter {name!r} ({param.describe()})", name)
+            else:
+                resolved[name] = param.validate(param.default)
+        self.values: Mapping[str, Any] = resolved
+        self.check()
+        _check_port_names(self.type_name, self.input_widths())
+        _check_port_names(self.type_name, self.output_widths())
+
+    # --- declaration -------------------------------------------------------------------------
+
+    @classmethod
+    def declared_params(cls) -> dict[str, Param]:
+        """Every Param declared on the class and its bases, in declaration order."""
+        found: dict[str, Param] = {}
+        for klass in reversed(cls.__mro__):
+            for name, attribute in vars(klass).items():
+                if isinstance(attribute, Param):
+                    found[name] = attribute
+        return found
+
+    def check(self) -> None:
+        """Cross-parameter validation; raise BuildError(message, parameter) on bad values."""
+
+    def input_widths(self) -> dict[str, int]:
+        """Input ports and their widths."""
+        return dict(self.inputs)
+
+    def output_widths(self) -> dict[str, int]:
+        """Output ports and their widths."""
+        return dict(self.outputs)
+
+    def n_states(self) -> int:
+        """Length of the discrete state vector."""
+        return int(self.state_size)
+
+    def direct_feedthrough(self) -> dict[str, tuple[str, ...]]:
+        """For each output, the inputs it reads at the same sample (algebraic dependence)."""
+        if self.feedthrough is None:
+            every = tuple(self.input_widths())
+            return {name: every for name in self.output_widths()}
+        return {name: tuple(self.feedthrough.get(name, ())) for name in self.output_widths()}
+
+    def initial_state(self) -> np.ndarray:
+        """State at t = 0 (zeros unless overridden)."""
+        return np.zeros(self.n_states())
+
+    def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
+        """The arrays the kernels receive as `p`, for the block's sample time `dt`.
+
+        Default: every numeric parameter as it is. Override to hand kernels derived arrays
+        (a discretisation at `dt`, say); keep shapes fixed by structure so new values never
+        recompile.
+        """
+        return {
+            name: kernel_array(value)
+            for name, value in self.values.items()
+            if self.declared_params()[name].kind in ("number", "integer", "bool")
+        }
+
+    def kernels(self) -> tuple[Callable[..., None], Callable[..., None] | None]:
+        """The output and update kernels as numba dispatchers (update None when stateless)."""
+        output = _static(type(self), "output")
+        if output is None:
+            raise BuildError("block type defines no output kernel", self.type_name)
+        update = _static(type(self), "update")
+        return _as_dispatcher(output), None if update is None else _as_dispatcher(update)
+
+    # --- description -------------------------------------------------------------------------
+
+    def spec_values(self) -> dict[str, Any]:
+        """Parameter values as plain data for a spec file (defaults left out)."""
+        plain: dict[str, Any] = {}
+        for name, param in self.declared_params().items():
+            value = self.values[name]
+            if param.required or not _same(value, param.validate(param.default)):
+                plain[name] = to_plain(value)
+        if self.rate != 1:
+            plain["rate"] = self.rate
+        return plain
+
+    def with_values(self, **changes: Any) -> Block:
+        """A new block of the same type with some parameter values changed."""
+        values = {**self.values, **changes}
+        rate = values.pop("rate", self.rate)
+        return type(self)(rate=rate, **values)
+
+    def __repr__(self) -> str:
+        shown = ", ".join(f"{k}={v!r}" for k, v in self.spec_values().items())
+        return f"{type(self).__name__}({shown})"
+
+
+def _check_rate(rate: Any) -> int:
+    if isinstance(rate, bool) or not isinstance(rate, int | np.integer | float):
+        raise BuildError(f"rate must be a positive integer (a multiple of Ts), got {rate!r}", "rate")
+    if not float(rate).is_integer() or rate < 1:
+        raise BuildError(f"rate must be a positive integer (a multiple of Ts), got {rate!r}", "rate")
+    return int(rate)
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.shape(a) == np.shape(b) and bool(np.all(np.asarray(a) == np.asarray(b)))
+    return a is b or a == b
+
+
+def _static(cls: type, name: str) -> Any:
+    for klass in cls.__mro__:
+        if name in vars(klass):
+            attribute = vars(klass)[name]
+            return attribute.__func__ if isinstance(attribute, staticmethod) else attribute
+    return None
+
+
+_JITTED: dict[Callable[..., Any], Any] = {}
+
+
+def _as_dispatcher(kernel: Callable[..., Any]) -> Any:
+    """A numba dispatcher for `kernel`, jitting plain Python functions once."""
+    if isinstance(kernel, numba.core.registry.CPUDispatcher):
+        return kernel
+    if not inspect.isfunction(kernel):
+        raise BuildError(f"kernel {kernel!r} is neither a function nor an njit dispatcher")
+    if kernel not in _JITTED:
+        _JITTED[kernel] = numba.njit(kernel)
+    return _JITTED[kernel]

@@ -1,0 +1,32 @@
+"""The project's one exception type, and the places an error can point at."""
+
+from __future__ import annotations
+
+
+class LtvffError(Exception):
+    """Any error ltvff reports to a user: bad spec, bad diagram, or a run gone numerically wrong.
+
+    `key` is the offending spec key, block or port (dotted path) when one is known.
+    """
+
+    def __init__(self, message: str, key: str | None = None) -> None:
+        self.key = key
+        self.message = message
+        super().__init__(f"{key}: {message}" if key else message)
+
+    def at(self, prefix: str) -> LtvffError:
+        """The same error with its key placed under `prefix` (e.g. a spec table or subsystem)."""
+        key = f"{prefix}.{self.key}" if self.key else prefix
+        return type(self)(self.message, key)
+
+
+class BuildError(LtvffError):
+    """The diagram or spec is malformed: found at build time, before anything runs."""
+
+
+class SimulationError(LtvffError):
+    """A run went numerically wrong (NaN, Inf, divergence); what was computed before is kept."""
+
+    def __init__(self, message: str, key: str | None = None, results: object = None) -> None:
+        super().__init__(message, key)
+        self.results = results

@@ -1,0 +1,71 @@
+"""A digest of everything a kernel's compiled code depends on, for the disk cache key.
+
+numba does not invalidate a cached caller when a callee changes, and it freezes global and
+closure values as constants; so the digest covers the kernel's source, and recursively the
+source or value of every global and closure variable it names.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import types
+from typing import Any
+
+import numpy as np
+
+
+def _python_function(obj: Any) -> types.FunctionType | None:
+    target = getattr(obj, "py_func", obj)
+    return target if isinstance(target, types.FunctionType) else None
+
+
+def _source(func: types.FunctionType) -> str:
+    try:
+        return inspect.getsource(func)
+    except (OSError, TypeError):
+        code = func.__code__
+        return repr((code.co_code, code.co_consts, code.co_names))
+
+
+def _value_token(value: Any) -> str | None:
+    """A stable token for a constant numba would freeze, or None when it is not a constant."""
+    if isinstance(value, bool | int | float | complex | str | bytes | type(None)):
+        return repr(value)
+    if isinstance(value, np.ndarray):
+        return f"array{value.dtype}{value.shape}:" + hashlib.sha256(value.tobytes()).hexdigest()
+    if isinstance(value, tuple):
+        parts = [_value_token(v) for v in value]
+        return None if None in parts else "(" + ",".join(parts) + ")"  # type: ignore[arg-type]
+    return None
+
+
+def _referenced(func: types.FunctionType) -> list[tuple[str, Any]]:
+    named = [
+        (name, func.__globals__[name]) for name in func.__code__.co_names
+        if name in func.__globals__
+    ]
+    cells = zip(func.__code__.co_freevars, func.__closure__ or (), strict=True)
+    return named + [(name, cell.cell_contents) for name, cell in cells]
+
+
+def fingerprint(*objects: Any) -> str:
+    """Hex digest of the sources and frozen constants reachable from the given functions."""
+    digest = hashlib.sha256()
+    seen: set[int] = set()
+    pending = list(objects)
+    while pending:
+        obj = pending.pop()
+        func = _python_function(obj)
+        if func is None or id(func) in seen:
+            continue
+        seen.add(id(func))
+        digest.update(f"{func.__module__}.{func.__qualname__}\n{_source(func)}".encode())
+        for name, value in _referenced(func):
+            if _python_function(value) is not None:
+                pending.append(value)
+            else:
+                token = _value_token(value)
+                if token is not None:
+                    digest.update(f"{name}={token}\n".encode())
+    return digest.hexdigest()

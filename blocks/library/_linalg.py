@@ -1,0 +1,26 @@
+"""Allocation-free small matrix kernels shared by the library blocks (njit, inlined)."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(inline="always")
+def matvec(M: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
+    """out = M v, without allocating."""
+    for i in range(M.shape[0]):
+        acc = 0.0
+        for j in range(M.shape[1]):
+            acc += M[i, j] * v[j]
+        out[i] = acc
+
+
+@numba.njit(inline="always")
+def matvec_add(M: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
+    """out += M v, without allocating."""
+    for i in range(M.shape[0]):
+        acc = 0.0
+        for j in range(M.shape[1]):
+            acc += M[i, j] * v[j]
+        out[i] += acc

@@ -1,0 +1,77 @@
+"""Results of a run: the time vector, logged signals as NumPy arrays, metadata; .npz on disk."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import LtvffError
+
+_META_KEY = "__meta__"
+_TIME_KEY = "__t__"
+
+
+@dataclass
+class Results(Mapping[str, np.ndarray]):
+    """`t` (seconds), signals by 'block.port' ((n,) for width 1, else (n, width)), metadata.
+
+    metadata holds the resolved spec (when there is one), package versions and the timings
+    build_s, compile_s and run_s (the simulation loop alone).
+    """
+
+    t: np.ndarray
+    signals: dict[str, np.ndarray]
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name not in self.signals:
+            known = ", ".join(self.signals) or "none"
+            raise KeyError(f"no logged signal {name!r}; logged: {known}")
+        return self.signals[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.signals)
+
+    def __len__(self) -> int:
+        return len(self.signals)
+
+    @property
+    def samples(self) -> int:
+        """Number of samples recorded."""
+        return int(self.t.shape[0])
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write to `path` (.npz) atomically: a crash leaves the old file or the new, never half."""
+        target = Path(path)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".npz")
+        try:
+            with os.fdopen(fd, "wb") as handle:
+                np.savez(
+                    handle,
+                    **{_TIME_KEY: self.t, _META_KEY: np.array(json.dumps(self.metadata))},
+                    **self.signals,
+                )
+            os.replace(tmp, target)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return target
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Results:
+        """Read results saved by `save`."""
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data[_META_KEY]))
+                signals = {k: data[k] for k in data.files if k not in (_META_KEY, _TIME_KEY)}
+                return cls(data[_TIME_KEY], signals, meta)
+        except (OSError, KeyError, ValueError) as exc:
+            raise LtvffError(f"cannot read results from {path}: {exc}") from None

@@ -1,0 +1,225 @@
+"""Flatten a diagram to leaf blocks, validate its wiring, and schedule the output kernels.
+
+Algebraic loops are found per port: output y of block b depends on output o of another block
+only through an input of b that y feeds through from. A block whose outputs have different
+feedthrough may be called more than once per sample, each call completing the outputs whose
+inputs are ready (kernels are pure, so a repeated call gives the same values).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .block import Block
+from .diagram import Diagram, PortRef
+from .errors import BuildError
+
+Port = tuple[str, str]  # (leaf block path, port name)
+
+
+@dataclass(frozen=True)
+class FlatDiagram:
+    """Leaf blocks by dotted path, each input's source, and names of exported outputs."""
+
+    blocks: dict[str, Block]
+    sources: dict[Port, Port]
+    aliases: dict[str, Port]
+
+
+def _describe(block: Block) -> str:
+    return f"({block.type_name or type(block).__name__})"
+
+
+class _Flattener:
+    """Walks nested diagrams, resolving exported ports to leaf ports."""
+
+    def __init__(self) -> None:
+        self.blocks: dict[str, Block] = {}
+        self.sources: dict[Port, Port] = {}
+        self.wired_from: dict[Port, str] = {}
+        self.aliases: dict[str, Port] = {}
+
+    def flatten(self, diagram: Diagram, prefix: str) -> None:
+        for name, element in diagram.elements.items():
+            if isinstance(element, Diagram):
+                self.flatten(element, f"{prefix}{name}.")
+            else:
+                self.blocks[f"{prefix}{name}"] = element
+        for source, destination in diagram.wires:
+            wire = f"wire {prefix}{source} -> {prefix}{destination}"
+            leaf_source = self.output(diagram, source, prefix, wire)
+            for leaf_input in self.inputs(diagram, destination, prefix, wire):
+                self.attach(leaf_input, leaf_source, f"{prefix}{source}")
+        for name, ref in diagram.exported_outputs.items():
+            where = f"exported output {prefix}{name}"
+            self.aliases[f"{prefix.rstrip('.')}.{name}"] = self.output(diagram, ref, prefix, where)
+
+    def element(self, diagram: Diagram, ref: PortRef, prefix: str, where: str) -> Block | Diagram:
+        if ref.block not in diagram.elements:
+            known = ", ".join(diagram.elements) or "none"
+            raise BuildError(f"{where}: no block {prefix}{ref.block!s}; blocks: {known}")
+        return diagram.elements[ref.block]
+
+    def output(self, diagram: Diagram, ref: PortRef, prefix: str, where: str) -> Port:
+        element = self.element(diagram, ref, prefix, where)
+        path = f"{prefix}{ref.block}"
+        if isinstance(element, Diagram):
+            if ref.port not in element.exported_outputs:
+                valid = ", ".join(element.exported_outputs) or "none"
+                raise BuildError(
+                    f"{where}: subsystem {path} exports no output {ref.port!r}; outputs: {valid}",
+                    f"{path}.{ref.port}",
+                )
+            inner = element.exported_outputs[ref.port]
+            return self.output(element, inner, f"{path}.", where)
+        if ref.port not in element.output_widths():
+            valid = ", ".join(element.output_widths()) or "none"
+            raise BuildError(
+                f"{where}: block {path} {_describe(element)} has no output port {ref.port!r}; "
+                f"outputs: {valid}",
+                f"{path}.{ref.port}",
+            )
+        return path, ref.port
+
+    def inputs(self, diagram: Diagram, ref: PortRef, prefix: str, where: str) -> list[Port]:
+        element = self.element(diagram, ref, prefix, where)
+        path = f"{prefix}{ref.block}"
+        if isinstance(element, Diagram):
+            if ref.port not in element.exported_inputs:
+                valid = ", ".join(element.exported_inputs) or "none"
+                raise BuildError(
+                    f"{where}: subsystem {path} exports no input {ref.port!r}; inputs: {valid}",
+                    f"{path}.{ref.port}",
+                )
+            return [
+                leaf
+                for inner in element.exported_inputs[ref.port]
+                for leaf in self.inputs(element, inner, f"{path}.", where)
+            ]
+        if ref.port not in element.input_widths():
+            valid = ", ".join(element.input_widths()) or "none"
+            raise BuildError(
+                f"{where}: block {path} {_describe(element)} has no input port {ref.port!r}; "
+                f"inputs: {valid}",
+                f"{path}.{ref.port}",
+            )
+        return [(path, ref.port)]
+
+    def attach(self, leaf_input: Port, leaf_source: Port, written: str) -> None:
+        name = ".".join(leaf_input)
+        if leaf_input in self.sources:
+            raise BuildError(
+                f"input {name} is connected twice: from {self.wired_from[leaf_input]} "
+                f"and from {written}; an input takes one wire (use a sum block to add signals)",
+                name,
+            )
+        self.sources[leaf_input] = leaf_source
+        self.wired_from[leaf_input] = written
+
+
+def flatten(diagram: Diagram) -> FlatDiagram:
+    """The leaf blocks and leaf-to-leaf wiring of a (nested) diagram, checked port by port."""
+    flattener = _Flattener()
+    flattener.flatten(diagram, "")
+    flat = FlatDiagram(flattener.blocks, flattener.sources, flattener.aliases)
+    _check_connected(flat)
+    _check_widths(flat)
+    return flat
+
+
+def _check_connected(flat: FlatDiagram) -> None:
+    outputs = [f"{path}.{port}" for path, b in flat.blocks.items() for port in b.output_widths()]
+    for path, block in flat.blocks.items():
+        for port in block.input_widths():
+            if (path, port) not in flat.sources:
+                hint = ", ".join(outputs[:12]) + (", ..." if len(outputs) > 12 else "")
+                raise BuildError(
+                    f"input {path}.{port} of {block.type_name or type(block).__name__} is not "
+                    f"connected; connect it from an output such as: {hint or 'none'}",
+                    f"{path}.{port}",
+                )
+
+
+def _check_widths(flat: FlatDiagram) -> None:
+    for (path, port), (src_path, src_port) in flat.sources.items():
+        want = flat.blocks[path].input_widths()[port]
+        have = flat.blocks[src_path].output_widths()[src_port]
+        if want != have:
+            raise BuildError(
+                f"width mismatch on wire {src_path}.{src_port} -> {path}.{port}: "
+                f"the output has width {have}, the input expects {want}",
+                f"{path}.{port}",
+            )
+
+
+def _dependencies(flat: FlatDiagram) -> dict[Port, list[tuple[Port, str]]]:
+    """For each leaf output, the (source output, via input) pairs it reads at the same sample."""
+    deps: dict[Port, list[tuple[Port, str]]] = {}
+    for path, block in flat.blocks.items():
+        for out, ins in block.direct_feedthrough().items():
+            deps[(path, out)] = [(flat.sources[(path, u)], u) for u in ins]
+    return deps
+
+
+def _loop_message(path: list[tuple[Port, str]], closing_via: str) -> str:
+    """The cycle of ports in signal-flow order, from the DFS path that closed on itself.
+
+    path[k] was reached from path[k-1] through input path[k][1] of path[k-1]'s block;
+    the last node reaches path[0] through input `closing_via` of its own block.
+    """
+    top = path[-1][0]
+    hops = [".".join(top)]
+    for k in range(len(path) - 1, 0, -1):
+        reader = path[k - 1][0]
+        hops += [f"{reader[0]}.{path[k][1]}", ".".join(reader)]
+    hops += [f"{top[0]}.{closing_via}", ".".join(top)]
+    return (
+        "algebraic loop through ports " + " -> ".join(hops) + "; break it with a block whose "
+        "output does not feed through (a delay, a discrete state-space with D = 0, an integrator)"
+    )
+
+
+def topological_outputs(flat: FlatDiagram) -> list[Port]:
+    """Outputs in an order where each follows what it depends on; a loop raises with its cycle."""
+    deps = _dependencies(flat)
+    order: list[Port] = []
+    state: dict[Port, int] = {}  # 1 on the current path, 2 finished
+    for root in deps:
+        if state.get(root) == 2:
+            continue
+        path: list[tuple[Port, str]] = [(root, "")]
+        stack = [iter(deps[root])]
+        state[root] = 1
+        while stack:
+            step = next(stack[-1], None)
+            if step is None:
+                stack.pop()
+                finished, _ = path.pop()
+                state[finished] = 2
+                order.append(finished)
+                continue
+            nxt, via = step
+            if state.get(nxt) == 1:
+                start = next(i for i, (p, _) in enumerate(path) if p == nxt)
+                raise BuildError(_loop_message(path[start:], via), f"{path[-1][0][0]}.{via}")
+            if state.get(nxt) != 2:
+                state[nxt] = 1
+                path.append((nxt, via))
+                stack.append(iter(deps[nxt]))
+    return order
+
+
+def output_calls(flat: FlatDiagram) -> list[str]:
+    """Leaf blocks in the order their output kernels run each sample (a block may repeat)."""
+    order = topological_outputs(flat)
+    feeds = {path: block.direct_feedthrough() for path, block in flat.blocks.items()}
+    ready: set[Port] = set()
+    calls: list[str] = []
+    for port in order:
+        if port in ready:
+            continue
+        path = port[0]
+        calls.append(path)
+        done = [o for o, ins in feeds[path].items() if all(flat.sources[(path, u)] in ready for u in ins)]
+        ready.update((path, out) for out in done)
+    return calls

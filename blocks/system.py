@@ -1,0 +1,362 @@
+"""A built diagram (System: validated, scheduled, compiled, immutable) and its Simulator.
+
+The System is the description; a Simulator holds the numbers of one run (signals, states,
+parameter arrays) and advances in chunks, so one System serves any number of runs:
+
+    sim = system.simulator()
+    sim.advance(1000)               # or sim.advance_to(0.1)
+    sim.signal("plant.y"); sim.state("plant")
+    sim.set_param("fb.gain", 2.0)   # same shape: no rebuild, no recompile
+    sim.advance_to(0.2)
+    results = sim.results()
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import math
+import platform
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from .block import Block
+from .codegen import BlockLayout, generate_source, load_loop
+from .diagram import Diagram
+from .errors import BuildError, LtvffError, SimulationError
+from .progress import Logger, default_progress
+from .results import Results
+from .schedule import FlatDiagram, flatten, output_calls
+
+DEFAULT_CHUNK = 4096
+
+
+def _check_sample_time(Ts: Any) -> float:
+    if isinstance(Ts, bool) or not isinstance(Ts, int | float | np.floating | np.integer):
+        raise BuildError(f"the sample time must be a positive number of seconds, got {Ts!r}", "Ts")
+    if not (math.isfinite(Ts) and Ts > 0):
+        raise BuildError(f"the sample time must be a positive number of seconds, got {Ts!r}", "Ts")
+    return float(Ts)
+
+
+def versions() -> dict[str, str]:
+    """Versions of Python and the packages that decide the numbers."""
+    found = {"python": platform.python_version()}
+    for package in ("ltvff", "numpy", "scipy", "numba"):
+        try:
+            found[package] = importlib.metadata.version(package)
+        except importlib.metadata.PackageNotFoundError:
+            found[package] = "not installed"
+    return found
+
+
+class System:
+    """A validated, scheduled and compiled diagram at base sample time Ts; immutable."""
+
+    def __init__(self, diagram: Diagram, Ts: float, mode: str = "compiled",
+                 log: Sequence[str] | None = None, spec: dict[str, Any] | None = None) -> None:
+        started = time.perf_counter()
+        self.Ts = _check_sample_time(Ts)
+        if mode not in ("compiled", "python"):
+            raise BuildError(f"mode must be 'compiled' or 'python', got {mode!r}", "mode")
+        self.mode = mode
+        self.name = diagram.name
+        self.spec = spec
+        flat = flatten(diagram)
+        calls = output_calls(flat)
+        self._flat = flat
+        self.blocks: Mapping[str, Block] = MappingProxyType(dict(flat.blocks))
+        self._layouts, self._params, self._x0 = self._lay_out(flat)
+        self.signals: Mapping[str, slice] = MappingProxyType(self._signal_slices())
+        self.states: Mapping[str, slice] = MappingProxyType(
+            {b.path: slice(*b.state) for b in self._layouts if b.state[1] > b.state[0]}
+        )
+        self.logged: tuple[str, ...] = tuple(self._resolve_log(log))
+        index = {b.path: i for i, b in enumerate(self._layouts)}
+        self._calls = [index[path] for path in calls]
+        n_sig = max((b for _, a, b in self._all_outputs()), default=0)
+        self.source = generate_source(self._layouts, self._calls, n_sig, self._x0.shape[0])
+        self._n_sig = n_sig
+        self._run_chunk, self.digest = load_loop(self.source, self._layouts, mode == "python")
+        self.build_s = time.perf_counter() - started
+        compiling = time.perf_counter()
+        self.simulator().advance(0)  # compile now (or load from cache), not in the first run
+        self.compile_s = time.perf_counter() - compiling
+
+    # --- layout -----------------------------------------------------------------------------
+
+    def _lay_out(self, flat: FlatDiagram) -> tuple[list[BlockLayout], list[np.ndarray], np.ndarray]:
+        out_offset: dict[tuple[str, str], tuple[int, int]] = {}
+        position = 0
+        for path, block in flat.blocks.items():
+            for port, width in block.output_widths().items():
+                out_offset[(path, port)] = (position, position + width)
+                position += width
+        layouts, params, states = [], [], []
+        state_position = 0
+        for path, block in flat.blocks.items():
+            try:
+                arrays = block.kernel_params(block.rate * self.Ts)
+                output_kernel, update_kernel = block.kernels()
+                x0 = np.asarray(block.initial_state(), dtype=np.float64).ravel()
+            except LtvffError as exc:
+                raise exc.at(path) from None
+            if x0.shape[0] != block.n_states():
+                raise BuildError(f"initial state has {x0.shape[0]} entries, the block "
+                                 f"declares {block.n_states()}", path)
+            slots = tuple(range(len(params), len(params) + len(arrays)))
+            params += list(arrays.values())
+            layouts.append(BlockLayout(
+                path=path,
+                rate=block.rate,
+                param_names=tuple(arrays),
+                param_slots=slots,
+                inputs=tuple((p, *out_offset[flat.sources[(path, p)]])
+                             for p in block.input_widths()),
+                outputs=tuple((p, *out_offset[(path, p)]) for p in block.output_widths()),
+                state=(state_position, state_position + x0.shape[0]),
+                output_kernel=output_kernel,
+                update_kernel=update_kernel,
+            ))
+            states.append(x0)
+            state_position += x0.shape[0]
+        x0_all = np.concatenate(states) if states else np.zeros(0)
+        return layouts, params, x0_all
+
+    def _all_outputs(self) -> Iterable[tuple[str, int, int]]:
+        for block in self._layouts:
+            for port, a, b in block.outputs:
+                yield f"{block.path}.{port}", a, b
+
+    def _signal_slices(self) -> dict[str, slice]:
+        found = {name: slice(a, b) for name, a, b in self._all_outputs()}
+        for alias, (path, port) in self._flat.aliases.items():
+            found.setdefault(alias, found[f"{path}.{port}"])
+        return found
+
+    def _resolve_log(self, log: Sequence[str] | None) -> list[str]:
+        leaf_outputs = [name for name, _, _ in self._all_outputs()]
+        if log is None:
+            return leaf_outputs
+        chosen: list[str] = []
+        for name in log:
+            if name in self.signals:
+                matches = [name]
+            else:
+                matches = [s for s in leaf_outputs if s.startswith(f"{name}.")]
+            if not matches:
+                raise BuildError(
+                    f"cannot log {name!r}: no such signal or block; signals: "
+                    + ", ".join(self.signals), "log"
+                )
+            chosen += [m for m in matches if m not in chosen]
+        return chosen
+
+    # --- running ----------------------------------------------------------------------------
+
+    @property
+    def param_arrays(self) -> tuple[np.ndarray, ...]:
+        """The kernel parameter arrays as built (read-only views)."""
+        views = []
+        for array in self._params:
+            view = array.view()
+            view.setflags(write=False)
+            views.append(view)
+        return tuple(views)
+
+    def samples_for(self, t_end: float) -> int:
+        """Number of samples k Ts with 0 <= k Ts < t_end."""
+        if not (isinstance(t_end, int | float) and math.isfinite(t_end) and t_end > 0):
+            raise BuildError(f"t_end must be a positive number of seconds, got {t_end!r}", "t_end")
+        return max(1, round(t_end / self.Ts))
+
+    def simulator(self, chunk: int = DEFAULT_CHUNK) -> Simulator:
+        """A fresh simulation of this system at t = 0."""
+        return Simulator(self, chunk)
+
+    def run(self, t_end: float | None = None, samples: int | None = None,
+            loggers: Iterable[Logger] = (), progress: bool | None = None,
+            keep: bool = True, chunk: int = DEFAULT_CHUNK) -> Results:
+        """Run from t = 0 for `samples` (or up to `t_end`) and return the results.
+
+        keep=False hands chunks to the loggers only, for runs too long to hold in memory.
+        """
+        if samples is None:
+            if t_end is None:
+                raise BuildError("give t_end or samples", "t_end")
+            samples = self.samples_for(t_end)
+        sim = Simulator(self, chunk, keep=keep)
+        sim.advance(samples, loggers=[*loggers, *default_progress(progress)])
+        return sim.results()
+
+    def metadata(self) -> dict[str, Any]:
+        """What Results carry besides the arrays."""
+        return {
+            "system": self.name,
+            "Ts": self.Ts,
+            "mode": self.mode,
+            "spec": self.spec,
+            "versions": versions(),
+            "digest": self.digest,
+            "timing": {"build_s": self.build_s, "compile_s": getattr(self, "compile_s", 0.0)},
+        }
+
+
+class Simulator:
+    """The numbers of one run of a System: signals, states, parameters, the sample reached."""
+
+    def __init__(self, system: System, chunk: int = DEFAULT_CHUNK, keep: bool = True) -> None:
+        if not (isinstance(chunk, int) and chunk > 0):
+            raise BuildError(f"chunk must be a positive integer, got {chunk!r}", "chunk")
+        self.system = system
+        self.chunk = chunk
+        self.keep = keep
+        self.k = 0
+        self.run_s = 0.0
+        self._sig = np.zeros(max(system._n_sig, 1))
+        self._state = system._x0.copy()
+        self._params = tuple(a.copy() for a in system._params)
+        self._log_slices = [system.signals[name] for name in system.logged]
+        self._log_index = np.concatenate(
+            [np.arange(s.start, s.stop) for s in self._log_slices] or [np.zeros(0)]
+        ).astype(np.int64)
+        self._log_buffer = np.zeros((chunk, self._log_index.shape[0]))
+        self._kept: list[np.ndarray] = []
+        self._failed: SimulationError | None = None
+
+    @property
+    def time(self) -> float:
+        """Time of the next sample to compute."""
+        return self.k * self.system.Ts
+
+    def advance(self, samples: int, loggers: Iterable[Logger] = ()) -> None:
+        """Compute the next `samples` samples, handing each chunk to the loggers."""
+        if self._failed is not None:
+            raise self._failed
+        if not (isinstance(samples, int | np.integer) and samples >= 0):
+            raise BuildError(f"samples must be a non-negative integer, got {samples!r}")
+        loggers = list(loggers)
+        for logger in loggers:
+            logger.start(self.system, int(samples))
+        try:
+            self._advance(int(samples), loggers)
+        finally:
+            for logger in loggers:
+                logger.finish()
+
+    def advance_to(self, t: float, loggers: Iterable[Logger] = ()) -> None:
+        """Compute every sample before time `t` (k Ts < t)."""
+        target = math.ceil(t / self.system.Ts - 1e-9)
+        self.advance(max(target - self.k, 0), loggers)
+
+    def _advance(self, samples: int, loggers: list[Logger]) -> None:
+        Ts = self.system.Ts
+        if samples == 0:  # still call once: compiles (or loads) the loop
+            self.system._run_chunk(self.k, 0, Ts, self._sig, self._state, self._params,
+                                   self._log_buffer, self._log_index)
+        remaining = samples
+        while remaining > 0:
+            n = min(remaining, self.chunk)
+            started = time.perf_counter()
+            status, i = self.system._run_chunk(self.k, n, Ts, self._sig, self._state,
+                                               self._params, self._log_buffer, self._log_index)
+            self.run_s += time.perf_counter() - started
+            done = i + 1 if status == 2 else (i if status == 1 else n)
+            self._deliver(done, loggers)
+            self.k += done
+            remaining -= n
+            if status:
+                self._failed = self._numerical_error(status, self.k - (status == 2))
+                raise self._failed
+
+    def _deliver(self, done: int, loggers: list[Logger]) -> None:
+        if done == 0:
+            return
+        block = self._log_buffer[:done].copy()
+        if self.keep:
+            self._kept.append(block)
+        if loggers:
+            t = np.arange(self.k, self.k + done) * self.system.Ts
+            signals = self._split(block)
+            for logger in loggers:
+                logger.chunk(t, signals)
+
+    def _split(self, block: np.ndarray) -> dict[str, np.ndarray]:
+        signals, column = {}, 0
+        for name, s in zip(self.system.logged, self._log_slices, strict=True):
+            width = s.stop - s.start
+            part = block[:, column:column + width]
+            signals[name] = part[:, 0] if width == 1 else part
+            column += width
+        return signals
+
+    def _numerical_error(self, status: int, k: int) -> SimulationError:
+        where = f"at sample {k} (t = {k * self.system.Ts:.6g} s)"
+        culprit = self._first_non_finite(status)
+        message = (
+            f"non-finite {culprit} {where}; the {self.k} samples before it are kept "
+            f"in the error's results"
+        )
+        return SimulationError(message, culprit.split(" ")[-1], results=self.results())
+
+    def _first_non_finite(self, status: int) -> str:
+        system = self.system
+        if status == 1:
+            for i in dict.fromkeys(system._calls):
+                for port, a, b in system._layouts[i].outputs:
+                    if not np.all(np.isfinite(self._sig[a:b])):
+                        return f"output {system._layouts[i].path}.{port}"
+        for path, s in system.states.items():
+            if not np.all(np.isfinite(self._state[s])):
+                return f"state of block {path}"
+        return "value"
+
+    # --- inspecting and changing --------------------------------------------------------------
+
+    def signal(self, name: str) -> np.ndarray:
+        """The value of output 'block.port' at the last computed sample."""
+        if name not in self.system.signals:
+            raise BuildError(f"no signal {name!r}; signals: {', '.join(self.system.signals)}")
+        return self._sig[self.system.signals[name]].copy()
+
+    def state(self, block: str) -> np.ndarray:
+        """The state vector of `block` now (after the last update)."""
+        if block not in self.system.states:
+            valid = ", ".join(self.system.states) or "none"
+            raise BuildError(f"no block with state named {block!r}; blocks with state: {valid}")
+        return self._state[self.system.states[block]].copy()
+
+    def set_param(self, name: str, value: Any) -> None:
+        """Change parameter 'block.param' for the samples to come (same shape: no recompiling)."""
+        path, _, param = name.rpartition(".")
+        if path not in self.system.blocks:
+            raise BuildError(f"no block {path!r}; blocks: {', '.join(self.system.blocks)}", name)
+        layout = next(b for b in self.system._layouts if b.path == path)
+        block = self.system.blocks[path]
+        try:
+            changed = block.with_values(**{param: value})
+            arrays = changed.kernel_params(changed.rate * self.system.Ts)
+        except LtvffError as exc:
+            raise exc.at(path) from None
+        if (changed.input_widths(), changed.output_widths(), changed.n_states()) != (
+            block.input_widths(), block.output_widths(), block.n_states()
+        ) or tuple(arrays) != layout.param_names:
+            raise BuildError("this change alters the block's structure: rebuild the diagram",
+                             name)
+        for slot, new in zip(layout.param_slots, arrays.values(), strict=True):
+            old = self._params[slot]
+            if new.shape != old.shape or new.dtype != old.dtype:
+                raise BuildError(f"this change alters the shape of kernel array {slot}: "
+                                 "rebuild the diagram", name)
+            old[...] = new
+
+    def results(self) -> Results:
+        """Everything logged so far, with metadata and timings."""
+        columns = np.concatenate(self._kept) if self._kept else self._log_buffer[:0]
+        meta = self.system.metadata()
+        meta["timing"]["run_s"] = self.run_s
+        meta["samples"] = int(columns.shape[0])
+        return Results(np.arange(columns.shape[0]) * self.system.Ts, self._split(columns), meta)

@@ -1,0 +1,330 @@
+"""Snap-limited (4th-order) point-to-point setpoints (MODEL.md section 6).
+
+After Lambrechts, Boerlage and Steinbuch, "Trajectory planning and feedforward design for
+electromechanical motion systems", Control Engineering Practice 13(2), 2005. The profile has
+piecewise-constant snap in 15 phases, +s 0 -s 0 -s 0 +s | constant velocity | mirror, set by
+four durations: t_s (constant snap), t_j (constant jerk), t_a (constant acceleration) and t_v
+(constant velocity). With snap s the peaks it reaches are
+
+    J = s t_s,  A = J (t_s + t_j),  V = A (2 t_s + t_j + t_a),  h = V (4 t_s + 2 t_j + t_a + t_v),
+
+all proportional to s. The planner takes each duration in turn, from t_s up, as the largest one
+that keeps every peak within its bound with the durations above it still zero (the paper's
+sequence of checks); in a short move one of the distance, velocity or acceleration checks is
+the binding one and the durations above it stay zero. With a sample time Ts each duration is
+rounded up to whole samples and s lowered (which lowers J, A and V with it) so the bounds still
+hold and the distance is exact.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from functools import cached_property
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+PhaseTable = tuple[FloatArray, FloatArray, FloatArray]
+
+# Snap signs of the acceleration part (phases 1-7); the deceleration part is its negative.
+_ACCELERATION_SIGNS = (1.0, 0.0, -1.0, 0.0, -1.0, 0.0, 1.0)
+_PHASE_SIGNS = np.array([*_ACCELERATION_SIGNS, 0.0, *(-x for x in _ACCELERATION_SIGNS)])
+# Tolerance on t / Ts before rounding up, so that exact multiples stay exact.
+_SAMPLE_TOLERANCE = 1e-9
+_NEWTON_ITERATIONS = 100
+
+
+def _advance(
+    states: ArrayLike, snaps: ArrayLike, dt: ArrayLike
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Position, velocity, acceleration and jerk after dt from [p, v, a, j] at constant snap."""
+    states = np.asarray(states, dtype=float)
+    p0, v0, a0, j0 = states[..., 0], states[..., 1], states[..., 2], states[..., 3]
+    p = p0 + dt * (v0 + dt * (a0 / 2.0 + dt * (j0 / 6.0 + dt * snaps / 24.0)))
+    v = v0 + dt * (a0 + dt * (j0 / 2.0 + dt * snaps / 6.0))
+    a = a0 + dt * (j0 + dt * snaps / 2.0)
+    return p, v, a, j0 + dt * snaps
+
+
+def evaluate_phase(
+    t: ArrayLike, phase_start_times: FloatArray, start_states: FloatArray, snaps: FloatArray
+) -> FloatArray:
+    """[p, v, a, j, snap] at times t, shape (5, *t.shape), from a table of constant-snap phases.
+
+    Row k of the table is a phase starting at phase_start_times[k] (non-decreasing) in state
+    start_states[k] = [p, v, a, j] with snap snaps[k]; the last row is the final rest state.
+    Before the first start the first state holds, with zero snap; snap is right-continuous.
+    """
+    t = np.asarray(t, dtype=float)
+    clipped = np.clip(t, phase_start_times[0], phase_start_times[-1])
+    index = np.searchsorted(phase_start_times, clipped, side="right") - 1
+    snap = np.where(t < phase_start_times[0], 0.0, snaps[index])
+    p, v, a, j = _advance(start_states[index], snap, clipped - phase_start_times[index])
+    return np.stack([p, v, a, j, snap])
+
+
+class _PhaseTableEvaluator:
+    """Shared evaluate() of anything that exposes a phase table."""
+
+    phase_table: PhaseTable
+
+    def evaluate(self, t: ArrayLike) -> FloatArray:
+        """[position, velocity, acceleration, jerk, snap] at times t, shape (5, *t.shape)."""
+        return evaluate_phase(t, *self.phase_table)
+
+
+def _read_only(*arrays: FloatArray) -> PhaseTable:
+    """The arrays, made read-only so a cached phase table cannot be altered."""
+    for array in arrays:
+        array.setflags(write=False)
+    return arrays  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class SnapProfile(_PhaseTableEvaluator):
+    """One symmetric snap-limited move of `distance` starting at rest at t0.
+
+    v, a, j and s are the peaks the profile reaches (the bounds, or lower where a short move or
+    the rounding to samples keeps it below them).
+    """
+
+    distance: float
+    t0: float
+    t_s: float
+    t_j: float
+    t_a: float
+    t_v: float
+    v: float
+    a: float
+    j: float
+    s: float
+
+    @property
+    def acceleration_time(self) -> float:
+        """Duration of the acceleration part (phases 1-7), equal to that of the deceleration."""
+        return 4.0 * self.t_s + 2.0 * self.t_j + self.t_a
+
+    @property
+    def duration(self) -> float:
+        """Total duration of the move."""
+        return 2.0 * self.acceleration_time + self.t_v
+
+    @property
+    def end_time(self) -> float:
+        """Absolute time at which the move is back at rest."""
+        return self.t0 + self.duration
+
+    @property
+    def scan_interval(self) -> tuple[float, float]:
+        """(start, end) absolute times of the constant-velocity phase, the scanning interval."""
+        start = self.t0 + self.acceleration_time
+        return start, start + self.t_v
+
+    @property
+    def phase_durations(self) -> FloatArray:
+        """Durations of the 15 phases in order (zero-length phases included)."""
+        accel = [self.t_s, self.t_j, self.t_s, self.t_a, self.t_s, self.t_j, self.t_s]
+        return np.array([*accel, self.t_v, *accel])
+
+    @cached_property
+    def phase_table(self) -> PhaseTable:
+        """(start times, start states [p, v, a, j], snaps) of the 15 phases plus the final rest."""
+        durations = self.phase_durations
+        snaps = np.append(_PHASE_SIGNS * self.s, 0.0)
+        states = np.zeros((durations.size + 1, 4))
+        for k, dt in enumerate(durations):
+            states[k + 1] = _advance(states[k], snaps[k], dt)
+        # The end state is rest at the target by construction; integration matches it to rounding.
+        states[-1] = (self.distance, 0.0, 0.0, 0.0)
+        starts = self.t0 + np.concatenate([[0.0], np.cumsum(durations)])
+        return _read_only(starts, states, snaps)
+
+
+def _unit_peaks(durations: Sequence[float]) -> FloatArray:
+    """Peak jerk, acceleration, velocity and distance per unit snap for (t_s, t_j, t_a, t_v)."""
+    t_s, t_j, t_a, t_v = durations
+    jerk = t_s
+    acceleration = jerk * (t_s + t_j)
+    velocity = acceleration * (2.0 * t_s + t_j + t_a)
+    return np.array([jerk, acceleration, velocity, velocity * (4.0 * t_s + 2.0 * t_j + t_a + t_v)])
+
+
+def _quadratic_root(p: float, q: float, r: float) -> float:
+    """The larger root x of (x + p)(x + q) = r, in a form free of cancellation."""
+    return (r - p * q) / ((p + q) / 2.0 + math.sqrt(((p - q) / 2.0) ** 2 + r))
+
+
+def _jerk_time_for_distance(t_s: float, c: float) -> float:
+    """The root x >= -t_s of (t_s + x)(2 t_s + x)^2 = c, by Newton from the right (convex)."""
+    x = math.cbrt(c)
+    for _ in range(_NEWTON_ITERATIONS):
+        step = ((t_s + x) * (2.0 * t_s + x) ** 2 - c) / ((2.0 * t_s + x) * (4.0 * t_s + 3.0 * x))
+        if not step > 0.0:
+            break
+        x -= step
+    return x
+
+
+def _snap_time(s: float, limits: FloatArray, _: Sequence[float]) -> float:
+    """Largest t_s with the other durations zero: J = s t_s, A = J t_s, V = 2 A t_s, h = 4 V t_s."""
+    j, a, v, h = limits
+    return min(j / s, math.sqrt(a / s), math.cbrt(v / (2.0 * s)), (h / (8.0 * s)) ** 0.25)
+
+
+def _jerk_time(s: float, limits: FloatArray, durations: Sequence[float]) -> float:
+    """Largest t_j given t_s: A = J (t_s + t_j), V = A (2 t_s + t_j), h = 2 V (2 t_s + t_j)."""
+    _, a, v, h = limits
+    t_s = durations[0]
+    jerk = s * t_s
+    return min(
+        a / jerk - t_s,
+        _quadratic_root(t_s, 2.0 * t_s, v / jerk),
+        _jerk_time_for_distance(t_s, h / (2.0 * jerk)),
+    )
+
+
+def _acceleration_time(s: float, limits: FloatArray, durations: Sequence[float]) -> float:
+    """Largest t_a given t_s, t_j: with b = 2 t_s + t_j, V = A (b + t_a), h = V (2 b + t_a)."""
+    _, _, v, h = limits
+    t_s, t_j = durations[:2]
+    acceleration = s * t_s * (t_s + t_j)
+    b = 2.0 * t_s + t_j
+    return min(v / acceleration - b, _quadratic_root(b, 2.0 * b, h / acceleration))
+
+
+def _velocity_time(s: float, limits: FloatArray, durations: Sequence[float]) -> float:
+    """t_v that completes the distance at the peak velocity V: h = V (4 t_s + 2 t_j + t_a + t_v)."""
+    t_s, t_j, t_a = durations[:3]
+    velocity = s * _unit_peaks((t_s, t_j, t_a, 0.0))[2]
+    return limits[3] / velocity - (4.0 * t_s + 2.0 * t_j + t_a)
+
+
+_DURATION_SOLVERS = (_snap_time, _jerk_time, _acceleration_time, _velocity_time)
+
+
+def _round_up(duration: float, Ts: float | None) -> float:
+    """The duration (clipped at zero) rounded up to whole samples when Ts is given."""
+    duration = max(float(duration), 0.0)
+    if Ts is None:
+        return duration
+    return math.ceil(duration / Ts - _SAMPLE_TOLERANCE) * Ts
+
+
+def _check_positive(name: str, value: float) -> float:
+    """value as a float, or ValueError naming the argument if it is not positive and finite."""
+    value = float(value)
+    if not (math.isfinite(value) and value > 0.0):
+        raise ValueError(f"{name} must be positive and finite, got {value!r}")
+    return value
+
+
+def _check_finite(name: str, value: float) -> float:
+    """value as a float, or ValueError naming the argument if it is not finite."""
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return value
+
+
+def plan_snap_profile(
+    distance: float,
+    v_max: float,
+    a_max: float,
+    j_max: float,
+    s_max: float,
+    t0: float = 0.0,
+    Ts: float | None = None,
+) -> SnapProfile:
+    """The time-optimal symmetric snap-limited move of `distance` within the given bounds.
+
+    With Ts, every phase lasts a whole number of samples and the peaks are lowered to keep the
+    bounds and the exact distance (the paper's discrete-time version).
+    """
+    distance = _check_positive("distance", distance)
+    limits = np.array(
+        [
+            _check_positive("j_max", j_max),
+            _check_positive("a_max", a_max),
+            _check_positive("v_max", v_max),
+            distance,
+        ]
+    )
+    s = _check_positive("s_max", s_max)
+    t0 = _check_finite("t0", t0)
+    if Ts is not None:
+        Ts = _check_positive("Ts", Ts)
+    durations = [0.0, 0.0, 0.0, 0.0]
+    for level, solve in enumerate(_DURATION_SOLVERS):
+        durations[level] = _round_up(solve(s, limits, durations), Ts)
+        s = min(s, *(limits / _unit_peaks(durations)).tolist())
+    peaks = _unit_peaks(durations)
+    s = distance / float(peaks[3])  # distance exact: lowers s only by the last rounding
+    j, a, v, _ = (s * peaks).tolist()
+    return SnapProfile(distance, t0, *durations, v=v, a=a, j=j, s=s)
+
+
+@dataclass(frozen=True)
+class ScanSequence(_PhaseTableEvaluator):
+    """Back-and-forth moves: profile k runs forward for even k and backward for odd k."""
+
+    profiles: tuple[SnapProfile, ...]
+
+    @property
+    def directions(self) -> FloatArray:
+        """+1 for the forward moves, -1 for the backward ones."""
+        return np.where(np.arange(len(self.profiles)) % 2 == 0, 1.0, -1.0)
+
+    @property
+    def end_time(self) -> float:
+        """Absolute time at which the last move is back at rest."""
+        return self.profiles[-1].end_time
+
+    @property
+    def scan_intervals(self) -> list[tuple[float, float]]:
+        """(start, end) absolute times of the constant-velocity phase of every move."""
+        return [profile.scan_interval for profile in self.profiles]
+
+    @cached_property
+    def phase_table(self) -> PhaseTable:
+        """The moves' phase tables in sequence, mirrored for the backward moves and offset.
+
+        Each move's final rest row is the dwell phase up to the next move's start.
+        """
+        tables = [profile.phase_table for profile in self.profiles]
+        distances = np.array([profile.distance for profile in self.profiles])
+        offsets = np.concatenate([[0.0], np.cumsum(self.directions * distances)[:-1]])
+        states = [
+            sign * table[1] + [offset, 0.0, 0.0, 0.0]
+            for sign, offset, table in zip(self.directions, offsets, tables, strict=True)
+        ]
+        snaps = [sign * table[2] for sign, table in zip(self.directions, tables, strict=True)]
+        starts = np.concatenate([table[0] for table in tables])
+        return _read_only(starts, np.concatenate(states), np.concatenate(snaps))
+
+
+def plan_scan_sequence(
+    distance: float,
+    v_max: float,
+    a_max: float,
+    j_max: float,
+    s_max: float,
+    n_moves: int,
+    dwell: float,
+    t0: float = 0.0,
+    Ts: float | None = None,
+) -> ScanSequence:
+    """n_moves alternating moves of +distance and -distance, each after a dwell at rest.
+
+    Every move is the same plan_snap_profile; move k starts at t0 + k (duration + dwell).
+    """
+    if isinstance(n_moves, bool) or not isinstance(n_moves, int | np.integer) or n_moves < 1:
+        raise ValueError(f"n_moves must be a positive integer, got {n_moves!r}")
+    dwell = _check_finite("dwell", dwell)
+    if dwell < 0.0:
+        raise ValueError(f"dwell must be non-negative, got {dwell!r}")
+    move = plan_snap_profile(distance, v_max, a_max, j_max, s_max, t0=t0, Ts=Ts)
+    period = move.duration + dwell
+    return ScanSequence(tuple(replace(move, t0=move.t0 + k * period) for k in range(n_moves)))

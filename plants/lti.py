@@ -1,0 +1,109 @@
+"""Frozen-POI LTI models of the modal beam: state space, frequency response, Bode plot."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import block_diag
+from scipy.signal import StateSpace
+
+from plants.modes import BeamModes, beam_modes
+from plants.parameters import BeamParameters
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+
+FloatArray = NDArray[np.float64]
+ComplexArray = NDArray[np.complex128]
+
+
+def _state_matrices(params: BeamParameters, modes: BeamModes) -> tuple[FloatArray, FloatArray]:
+    """A and B for states [y_rb, y_rb', eta_1, eta_1', ...] (MODEL.md section 2)."""
+    blocks = [
+        np.array([[0.0, 1.0], [-w * w, -2.0 * z * w]])
+        for w, z in zip(modes.omega, modes.zeta, strict=True)
+    ]
+    b = np.zeros((2 + 2 * modes.n_modes, 1))
+    b[1, 0] = 1.0 / params.mass
+    b[3::2, 0] = modes.omega**2
+    return block_diag(np.array([[0.0, 1.0], [0.0, 0.0]]), *blocks), b
+
+
+def _output_matrix(modes: BeamModes, positions: FloatArray) -> FloatArray:
+    """Rows y(r) = y_rb + sum_i c_i(r) eta_i, one per position."""
+    rows = np.zeros((positions.size, 2 + 2 * modes.n_modes))
+    rows[:, 0] = 1.0
+    rows[:, 2::2] = modes.compliance(positions).T
+    return rows
+
+
+def modal_state_space(
+    params: BeamParameters, n_modes: int, r_p: float, sensors: Sequence[float] | None = None
+) -> StateSpace:
+    """Continuous LTI model from force u [N] to y(r_p) [m], then y at each sensor; r_p frozen."""
+    modes = beam_modes(params, n_modes)
+    a, b = _state_matrices(params, modes)
+    positions = np.concatenate([[r_p], np.asarray(() if sensors is None else sensors, dtype=float)])
+    c = _output_matrix(modes, positions)
+    return StateSpace(a, b, c, np.zeros((positions.size, 1)))
+
+
+def to_control(ss: StateSpace) -> Any:
+    """The same system as a python-control StateSpace, for users of that library."""
+    try:
+        import control
+    except ImportError as error:
+        raise ImportError("to_control needs python-control: pip install ltvff[control]") from error
+    return control.ss(ss.A, ss.B, ss.C, ss.D)
+
+
+def frequency_response(
+    params: BeamParameters, n_modes: int, r_values: ArrayLike, freqs_hz: ArrayLike
+) -> ComplexArray:
+    """G(j 2 pi f, r) [m/N], shape (len(r_values), len(freqs_hz)), from the modal sum."""
+    freqs = np.asarray(freqs_hz, dtype=float)
+    if np.any(freqs <= 0):
+        raise ValueError("frequencies must be > 0 Hz: the rigid body makes G infinite at 0 Hz")
+    modes = beam_modes(params, n_modes)
+    s = 2j * np.pi * freqs
+    w, z = modes.omega[:, None], modes.zeta[:, None]
+    resonances = w**2 / (s**2 + 2.0 * z * w * s + w**2)
+    compliances = modes.compliance(np.atleast_1d(np.asarray(r_values, dtype=float)))
+    return 1.0 / (params.mass * s**2) + compliances.T @ resonances
+
+
+def _default_freqs(params: BeamParameters, n_modes: int) -> FloatArray:
+    """A log grid from 10 Hz to twice the highest modelled resonance (or 10 kHz)."""
+    top = max(1e4, 2.0 * beam_modes(params, n_modes).omega.max(initial=0.0) / (2.0 * np.pi))
+    return np.logspace(1.0, np.log10(top), 2000)
+
+
+def plot_bode(
+    params: BeamParameters,
+    n_modes: int,
+    r_values: ArrayLike,
+    freqs_hz: ArrayLike | None = None,
+    ax: Sequence[Axes] | None = None,
+) -> tuple[Axes, Axes]:
+    """Bode plot (magnitude dB, phase deg) of u -> y(r_p) for each frozen r_p; returns the axes."""
+    import matplotlib.pyplot as plt
+
+    freqs = _default_freqs(params, n_modes) if freqs_hz is None else np.asarray(freqs_hz, float)
+    if ax is None:
+        _, ax = plt.subplots(2, 1, sharex=True)
+    mag_ax, phase_ax = ax
+    r_list = np.atleast_1d(np.asarray(r_values, dtype=float))
+    response = frequency_response(params, n_modes, r_list, freqs)
+    for r_p, g in zip(r_list, response, strict=True):
+        label = f"r_p = {r_p:g} m"
+        mag_ax.semilogx(freqs, 20.0 * np.log10(np.abs(g)), label=label)
+        # Unwrapped relative to the rigid body's -180 deg, so the low-frequency phase reads -180.
+        phase_ax.semilogx(freqs, np.degrees(np.unwrap(np.angle(-g))) - 180.0, label=label)
+    mag_ax.set_ylabel("|G| [dB re 1 m/N]")
+    phase_ax.set_ylabel("phase [deg]")
+    phase_ax.set_xlabel("frequency [Hz]")
+    mag_ax.legend(title=f"{n_modes} modes")
+    return mag_ax, phase_ax
