@@ -16,6 +16,7 @@ from .params import REQUIRED, Param
 from .progress import Logger, ProgressBar
 from .registry import block_type, block_types, register
 from .results import Results
+from .spec import Spec, diagram_to_spec, load_spec, parse_spec
 from .system import Simulator, System
 
 __all__ = [
@@ -31,9 +32,13 @@ __all__ = [
     "ProgressBar",
     "Results",
     "SimulationError",
+    "Spec",
     "Simulator",
     "System",
     "block_type",
     "block_types",
+    "diagram_to_spec",
+    "load_spec",
+    "parse_spec",
     "register",
 ]

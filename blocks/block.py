@@ -15,6 +15,7 @@ from __future__ import annotations
 import inspect
 import keyword
 from collections.abc import Callable, Mapping
+from types import MappingProxyType
 from typing import Any, ClassVar
 
 import numba
@@ -49,6 +50,12 @@ class Block:
     output: ClassVar[Callable[..., None]]
     update: ClassVar[Callable[..., None] | None] = None
 
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        for name in cls.declared_params():
+            if hasattr(Block, name) or name in ("rate", "parameters"):
+                raise TypeError(f"{cls.__name__}: parameter name {name!r} is taken by Block")
+
     def __init__(self, rate: int = 1, **values: Any) -> None:
         self.rate = _check_rate(rate)
         declared = self.declared_params()
@@ -64,7 +71,7 @@ class Block:
                 raise BuildError(f"missing parameter {name!r} ({param.describe()})", name)
             else:
                 resolved[name] = param.validate(param.default)
-        self.values: Mapping[str, Any] = resolved
+        self.parameters: Mapping[str, Any] = MappingProxyType(resolved)
         self.check()
         _check_port_names(self.type_name, self.input_widths())
         _check_port_names(self.type_name, self.output_widths())
@@ -116,7 +123,7 @@ class Block:
         """
         return {
             name: kernel_array(value)
-            for name, value in self.values.items()
+            for name, value in self.parameters.items()
             if self.declared_params()[name].kind in ("number", "integer", "bool")
         }
 
@@ -134,7 +141,7 @@ class Block:
         """Parameter values as plain data for a spec file (defaults left out)."""
         plain: dict[str, Any] = {}
         for name, param in self.declared_params().items():
-            value = self.values[name]
+            value = self.parameters[name]
             if param.required or not _same(value, param.validate(param.default)):
                 plain[name] = to_plain(value)
         if self.rate != 1:
@@ -143,7 +150,7 @@ class Block:
 
     def with_values(self, **changes: Any) -> Block:
         """A new block of the same type with some parameter values changed."""
-        values = {**self.values, **changes}
+        values = {**self.parameters, **changes}
         rate = values.pop("rate", self.rate)
         return type(self)(rate=rate, **values)
 

@@ -164,6 +164,7 @@ def _import_file(path: Path, name: str, injected: dict[str, Any]) -> ModuleType:
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     module.__dict__.update(injected)
+    sys.modules[name] = module  # numba's cache re-imports the module of a cached function
     spec.loader.exec_module(module)
     return module
 

@@ -21,6 +21,7 @@ from .errors import BuildError
 from .registry import block_type
 
 if TYPE_CHECKING:
+    from .spec import Spec
     from .system import System
 
 
@@ -132,6 +133,12 @@ class Diagram:
 
         chosen = self.logged if log is None else list(log)
         return System(self, Ts, mode=mode, log=chosen)
+
+    def to_spec(self, Ts: float, t_end: float | None = None) -> Spec:
+        """The spec that reads back into this diagram (see blocks.spec)."""
+        from .spec import diagram_to_spec
+
+        return diagram_to_spec(self, Ts, t_end)
 
     def __repr__(self) -> str:
         return f"Diagram({self.name!r}, {len(self.elements)} blocks, {len(self.wires)} wires)"

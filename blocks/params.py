@@ -55,7 +55,7 @@ class Param:
     def __get__(self, instance: Any, owner: type | None = None) -> Any:
         if instance is None:
             return self
-        return instance.values[self.name]
+        return instance.parameters[self.name]
 
     @property
     def required(self) -> bool:

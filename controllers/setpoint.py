@@ -34,6 +34,8 @@ _ACCELERATION_SIGNS = (1.0, 0.0, -1.0, 0.0, -1.0, 0.0, 1.0)
 _PHASE_SIGNS = np.array([*_ACCELERATION_SIGNS, 0.0, *(-x for x in _ACCELERATION_SIGNS)])
 # Tolerance on t / Ts before rounding up, so that exact multiples stay exact.
 _SAMPLE_TOLERANCE = 1e-9
+# Relative size below which a computed duration is rounding residue, and zero.
+_NEGLIGIBLE = 1e-12
 _NEWTON_ITERATIONS = 100
 
 
@@ -103,14 +105,20 @@ class SnapProfile(_PhaseTableEvaluator):
     s: float
 
     @property
-    def acceleration_time(self) -> float:
-        """Duration of the acceleration part (phases 1-7), equal to that of the deceleration."""
-        return 4.0 * self.t_s + 2.0 * self.t_j + self.t_a
+    def phase_durations(self) -> FloatArray:
+        """Durations of the 15 phases in order (zero-length phases included)."""
+        accel = [self.t_s, self.t_j, self.t_s, self.t_a, self.t_s, self.t_j, self.t_s]
+        return np.array([*accel, self.t_v, *accel])
+
+    @property
+    def phase_offsets(self) -> FloatArray:
+        """Start times of the 15 phases and the end, relative to t0: the one source of timing."""
+        return np.concatenate([[0.0], np.cumsum(self.phase_durations)])
 
     @property
     def duration(self) -> float:
         """Total duration of the move."""
-        return 2.0 * self.acceleration_time + self.t_v
+        return float(self.phase_offsets[-1])
 
     @property
     def end_time(self) -> float:
@@ -120,14 +128,8 @@ class SnapProfile(_PhaseTableEvaluator):
     @property
     def scan_interval(self) -> tuple[float, float]:
         """(start, end) absolute times of the constant-velocity phase, the scanning interval."""
-        start = self.t0 + self.acceleration_time
-        return start, start + self.t_v
-
-    @property
-    def phase_durations(self) -> FloatArray:
-        """Durations of the 15 phases in order (zero-length phases included)."""
-        accel = [self.t_s, self.t_j, self.t_s, self.t_a, self.t_s, self.t_j, self.t_s]
-        return np.array([*accel, self.t_v, *accel])
+        start, end = self.t0 + self.phase_offsets[7:9]
+        return float(start), float(end)
 
     @cached_property
     def phase_table(self) -> PhaseTable:
@@ -139,17 +141,21 @@ class SnapProfile(_PhaseTableEvaluator):
             states[k + 1] = _advance(states[k], snaps[k], dt)
         # The end state is rest at the target by construction; integration matches it to rounding.
         states[-1] = (self.distance, 0.0, 0.0, 0.0)
-        starts = self.t0 + np.concatenate([[0.0], np.cumsum(durations)])
+        starts = self.t0 + self.phase_offsets
         return _read_only(starts, states, snaps)
+
+
+def _accelerating_time(durations: Sequence[float]) -> float:
+    """Duration 4 t_s + 2 t_j + t_a of the acceleration part (phases 1-7)."""
+    return 4.0 * durations[0] + 2.0 * durations[1] + durations[2]
 
 
 def _unit_peaks(durations: Sequence[float]) -> FloatArray:
     """Peak jerk, acceleration, velocity and distance per unit snap for (t_s, t_j, t_a, t_v)."""
     t_s, t_j, t_a, t_v = durations
-    jerk = t_s
-    acceleration = jerk * (t_s + t_j)
+    acceleration = t_s * (t_s + t_j)
     velocity = acceleration * (2.0 * t_s + t_j + t_a)
-    return np.array([jerk, acceleration, velocity, velocity * (4.0 * t_s + 2.0 * t_j + t_a + t_v)])
+    return np.array([t_s, acceleration, velocity, velocity * (_accelerating_time(durations) + t_v)])
 
 
 def _quadratic_root(p: float, q: float, r: float) -> float:
@@ -157,7 +163,7 @@ def _quadratic_root(p: float, q: float, r: float) -> float:
     return (r - p * q) / ((p + q) / 2.0 + math.sqrt(((p - q) / 2.0) ** 2 + r))
 
 
-def _jerk_time_for_distance(t_s: float, c: float) -> float:
+def _cubic_root(t_s: float, c: float) -> float:
     """The root x >= -t_s of (t_s + x)(2 t_s + x)^2 = c, by Newton from the right (convex)."""
     x = math.cbrt(c)
     for _ in range(_NEWTON_ITERATIONS):
@@ -168,13 +174,13 @@ def _jerk_time_for_distance(t_s: float, c: float) -> float:
     return x
 
 
-def _snap_time(s: float, limits: FloatArray, _: Sequence[float]) -> float:
+def _solve_t_s(s: float, limits: FloatArray, _: Sequence[float]) -> float:
     """Largest t_s with the other durations zero: J = s t_s, A = J t_s, V = 2 A t_s, h = 4 V t_s."""
     j, a, v, h = limits
     return min(j / s, math.sqrt(a / s), math.cbrt(v / (2.0 * s)), (h / (8.0 * s)) ** 0.25)
 
 
-def _jerk_time(s: float, limits: FloatArray, durations: Sequence[float]) -> float:
+def _solve_t_j(s: float, limits: FloatArray, durations: Sequence[float]) -> float:
     """Largest t_j given t_s: A = J (t_s + t_j), V = A (2 t_s + t_j), h = 2 V (2 t_s + t_j)."""
     _, a, v, h = limits
     t_s = durations[0]
@@ -182,11 +188,11 @@ def _jerk_time(s: float, limits: FloatArray, durations: Sequence[float]) -> floa
     return min(
         a / jerk - t_s,
         _quadratic_root(t_s, 2.0 * t_s, v / jerk),
-        _jerk_time_for_distance(t_s, h / (2.0 * jerk)),
+        _cubic_root(t_s, h / (2.0 * jerk)),
     )
 
 
-def _acceleration_time(s: float, limits: FloatArray, durations: Sequence[float]) -> float:
+def _solve_t_a(s: float, limits: FloatArray, durations: Sequence[float]) -> float:
     """Largest t_a given t_s, t_j: with b = 2 t_s + t_j, V = A (b + t_a), h = V (2 b + t_a)."""
     _, _, v, h = limits
     t_s, t_j = durations[:2]
@@ -195,21 +201,25 @@ def _acceleration_time(s: float, limits: FloatArray, durations: Sequence[float])
     return min(v / acceleration - b, _quadratic_root(b, 2.0 * b, h / acceleration))
 
 
-def _velocity_time(s: float, limits: FloatArray, durations: Sequence[float]) -> float:
+def _solve_t_v(s: float, limits: FloatArray, durations: Sequence[float]) -> float:
     """t_v that completes the distance at the peak velocity V: h = V (4 t_s + 2 t_j + t_a + t_v)."""
-    t_s, t_j, t_a = durations[:3]
-    velocity = s * _unit_peaks((t_s, t_j, t_a, 0.0))[2]
-    return limits[3] / velocity - (4.0 * t_s + 2.0 * t_j + t_a)
+    velocity = s * _unit_peaks(durations)[2]
+    return limits[3] / velocity - _accelerating_time(durations)
 
 
-_DURATION_SOLVERS = (_snap_time, _jerk_time, _acceleration_time, _velocity_time)
+_DURATION_SOLVERS = (_solve_t_s, _solve_t_j, _solve_t_a, _solve_t_v)
 
 
-def _round_up(duration: float, Ts: float | None) -> float:
-    """The duration (clipped at zero) rounded up to whole samples when Ts is given."""
-    duration = max(float(duration), 0.0)
+def _quantise(duration: float, elapsed: float, Ts: float | None) -> float:
+    """The duration rounded up to whole samples if Ts is given, and zero if it is only residue.
+
+    Residue: a duration below _NEGLIGIBLE times the time elapsed before the phase, the rounding
+    error of a bound that is already met when the phase is absent.
+    """
+    if duration <= _NEGLIGIBLE * elapsed:
+        return 0.0
     if Ts is None:
-        return duration
+        return float(duration)
     return math.ceil(duration / Ts - _SAMPLE_TOLERANCE) * Ts
 
 
@@ -258,7 +268,8 @@ def plan_snap_profile(
         Ts = _check_positive("Ts", Ts)
     durations = [0.0, 0.0, 0.0, 0.0]
     for level, solve in enumerate(_DURATION_SOLVERS):
-        durations[level] = _round_up(solve(s, limits, durations), Ts)
+        elapsed = _accelerating_time(durations)
+        durations[level] = _quantise(solve(s, limits, durations), elapsed, Ts)
         s = min(s, *(limits / _unit_peaks(durations)).tolist())
     peaks = _unit_peaks(durations)
     s = distance / float(peaks[3])  # distance exact: lowers s only by the last rounding
@@ -318,13 +329,14 @@ def plan_scan_sequence(
 ) -> ScanSequence:
     """n_moves alternating moves of +distance and -distance, each after a dwell at rest.
 
-    Every move is the same plan_snap_profile; move k starts at t0 + k (duration + dwell).
+    Every move is the same plan_snap_profile; each starts `dwell` after the previous one ends.
     """
     if isinstance(n_moves, bool) or not isinstance(n_moves, int | np.integer) or n_moves < 1:
         raise ValueError(f"n_moves must be a positive integer, got {n_moves!r}")
     dwell = _check_finite("dwell", dwell)
     if dwell < 0.0:
         raise ValueError(f"dwell must be non-negative, got {dwell!r}")
-    move = plan_snap_profile(distance, v_max, a_max, j_max, s_max, t0=t0, Ts=Ts)
-    period = move.duration + dwell
-    return ScanSequence(tuple(replace(move, t0=move.t0 + k * period) for k in range(n_moves)))
+    moves = [plan_snap_profile(distance, v_max, a_max, j_max, s_max, t0=t0, Ts=Ts)]
+    while len(moves) < n_moves:
+        moves.append(replace(moves[-1], t0=moves[-1].end_time + dwell))
+    return ScanSequence(tuple(moves))

@@ -125,14 +125,14 @@ class Saturation(Block):
 
     def check(self) -> None:
         for name in ("lower", "upper"):
-            if self.values[name].size not in (1, self.width) or self.values[name].ndim > 1:
+            if self.parameters[name].size not in (1, self.width) or self.parameters[name].ndim > 1:
                 raise BuildError(f"must be a scalar or a vector of width {self.width}", name)
         lower, upper = self._limits()
         if np.any(lower > upper):
             raise BuildError("must not exceed upper", "lower")
 
     def _limits(self) -> tuple[np.ndarray, np.ndarray]:
-        return tuple(np.broadcast_to(self.values[n].ravel(), (self.width,)).astype(np.float64)
+        return tuple(np.broadcast_to(self.parameters[n].ravel(), (self.width,)).astype(np.float64)
                      for n in ("lower", "upper"))  # type: ignore[return-value]
 
     def input_widths(self) -> dict[str, int]:

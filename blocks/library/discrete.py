@@ -157,7 +157,7 @@ class StateSpaceKernels(Block):
         return {"y": ("u",) if np.any(self._shapes()[3] != 0) else ()}
 
     def initial_state(self) -> np.ndarray:
-        x0 = self.values.get("x0", np.zeros(0))
+        x0 = self.parameters.get("x0", np.zeros(0))
         if x0.size == 0:
             return np.zeros(self.n_states())
         if x0.shape != (self.n_states(),):

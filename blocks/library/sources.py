@@ -21,9 +21,9 @@ class _VectorSource(Block):
     shaped: tuple[str, ...] = ()
 
     def check(self) -> None:
-        sizes = {name: self.values[name].size for name in self.shaped}
+        sizes = {name: self.parameters[name].size for name in self.shaped}
         for name in self.shaped:
-            if self.values[name].ndim > 1:
+            if self.parameters[name].ndim > 1:
                 raise BuildError("must be a scalar or a vector", name)
         widths = {s for s in sizes.values() if s != 1}
         if len(widths) > 1:
@@ -31,11 +31,11 @@ class _VectorSource(Block):
                              self.shaped[0])
 
     def output_widths(self) -> dict[str, int]:
-        return {"y": max(self.values[name].size for name in self.shaped)}
+        return {"y": max(self.parameters[name].size for name in self.shaped)}
 
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
         width = self.output_widths()["y"]
-        return {name: np.broadcast_to(self.values[name].ravel(), (width,)).astype(np.float64)
+        return {name: np.broadcast_to(self.parameters[name].ravel(), (width,)).astype(np.float64)
                 for name in self.shaped}
 
 
@@ -64,7 +64,7 @@ class Step(_VectorSource):
     shaped = ("initial", "final")
 
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
-        return {"step_time": np.atleast_1d(self.values["step_time"]).astype(float),
+        return {"step_time": np.atleast_1d(self.parameters["step_time"]).astype(float),
                 **super().kernel_params(dt)}
 
     @staticmethod
@@ -87,7 +87,7 @@ class Ramp(_VectorSource):
     shaped = ("slope", "initial")
 
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
-        return {"start_time": np.atleast_1d(self.values["start_time"]).astype(float),
+        return {"start_time": np.atleast_1d(self.parameters["start_time"]).astype(float),
                 **super().kernel_params(dt)}
 
     @staticmethod

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
 import math
+from functools import reduce
 from typing import NamedTuple
 
 import numpy as np
@@ -89,12 +91,15 @@ def _assert_distance_exact(profile: SnapProfile) -> None:
     np.testing.assert_allclose(end[0], h, rtol=1e-12)
     np.testing.assert_array_equal(end[1:], 0.0)
     assert profile.evaluate(np.array([profile.t0 - 1.0]))[0, 0] == 0.0
-    integral = _integral(profile, 1, profile.t0, profile.end_time)
+    integral = _integral(profile, 1, profile.t0, profile.end_time, h)
     assert integral == pytest.approx(h, rel=1e-10)
 
 
-def _integral(plan: SnapProfile | ScanSequence, row: int, start: float, stop: float) -> float:
-    """Integral of one row of evaluate() by adaptive quadrature, split at the phase boundaries."""
+def _integral(plan: SnapProfile, row: int, start: float, stop: float, scale: float) -> float:
+    """Integral of one row of evaluate() by adaptive quadrature, split at the phase boundaries.
+
+    scale is that of the result: asking for relative accuracy near zero only wastes time.
+    """
     edges = _boundaries(plan)
     inside = edges[(edges > start) & (edges < stop)]
     value, _ = quad(
@@ -103,8 +108,8 @@ def _integral(plan: SnapProfile | ScanSequence, row: int, start: float, stop: fl
         stop,
         points=inside,
         limit=4 * (inside.size + 1),
-        epsabs=0.0,
-        epsrel=1e-13,
+        epsabs=1e-12 * scale,
+        epsrel=1e-12,
     )
     return value
 
@@ -116,7 +121,7 @@ def _assert_continuous(plan: SnapProfile | ScanSequence, peaks: np.ndarray) -> N
     rows = [plan.evaluate(edges + offset)[:4] for offset in (-step, 0.0, step)]
     # An exact jump is zero; the state changes by at most 2 step times the next derivative.
     tolerance = BOUND_RTOL * peaks[:4, None] + 2.5 * step * peaks[1:, None]
-    for left, right in zip(rows, rows[1:], strict=False):
+    for left, right in itertools.pairwise(rows):
         assert np.all(np.abs(left - right) <= tolerance)
 
 
@@ -155,7 +160,7 @@ def test_each_row_integrates_the_next(bounds: Bounds, t0: float, fraction: float
     rows = profile.evaluate(np.array([tau]))[:, 0]
     peaks = _peaks(profile)
     for row in range(4):
-        integral = _integral(profile, row + 1, t0, tau)
+        integral = _integral(profile, row + 1, t0, tau, peaks[row])
         assert abs(integral - rows[row]) <= 1e-9 * peaks[row]
 
 
@@ -217,8 +222,8 @@ def _grid_fastest(bounds: Bounds, horizon: float, n: int = 40) -> float:
     unit_a = t_s * (t_s + t_j)
     unit_v = unit_a * (2 * t_s + t_j + t_a)
     accelerating = 4 * t_s + 2 * t_j + t_a
-    snap = np.minimum.reduce([s + 0 * unit_v, j / t_s, a / unit_a, v / unit_v])
-    snap = np.minimum(snap, h / (unit_v * accelerating))
+    limited = (j / t_s, a / unit_a, v / unit_v, h / (unit_v * accelerating))
+    snap = reduce(np.minimum, limited, s)
     return float((accelerating + h / (snap * unit_v)).min())
 
 
@@ -282,7 +287,10 @@ def test_short_move_cases(name: str) -> None:
     if t_v is None:
         t_v = bounds.distance / profile.v - accelerating
     np.testing.assert_allclose(
-        (profile.t_s, profile.t_j, profile.t_a, profile.t_v), (t_s, t_j, t_a, t_v), atol=1e-14
+        (profile.t_s, profile.t_j, profile.t_a, profile.t_v),
+        (t_s, t_j, t_a, t_v),
+        rtol=1e-12,
+        atol=1e-15,
     )
     _assert_within_bounds(profile, bounds)
     assert profile.duration <= _grid_fastest(bounds, profile.duration) * (1.0 + 1e-12)
@@ -345,7 +353,7 @@ def test_scan_sequence_alternates(dwell: float, Ts: float | None) -> None:
     h = move.distance
     for k, (profile, sign) in enumerate(zip(sequence.profiles, (1, -1, 1), strict=True)):
         assert profile.t0 == pytest.approx(0.01 + k * (move.duration + dwell), rel=1e-12)
-        t = np.linspace(profile.t0, profile.end_time + dwell, 2001)
+        t = np.linspace(profile.t0, profile.end_time + dwell, 2001, endpoint=False)
         expected = sign * profile.evaluate(t)
         expected[0] += 0.0 if sign > 0 else h
         np.testing.assert_allclose(sequence.evaluate(t), expected, rtol=0, atol=1e-12)

@@ -1,0 +1,312 @@
+"""Diagrams as TOML spec files: read, override with dotted keys, build, write back.
+
+    connect = ["src.y -> sum.u1", "plant.y -> sum.u2"]
+
+    [sim]
+    Ts = 1e-4          # base sample time [s]
+    t_end = 0.34       # run length [s]
+    log = ["plant.y"]  # optional: signals to record (default: every output)
+
+    [blocks.src]
+    type = "step"
+    final = 1.0
+
+    [subsystems.loop]              # a diagram usable as a block type "loop"
+    connect = ["..."]
+    inputs = { r = "sum.u1" }      # exported input -> internal input(s)
+    outputs = { y = "plant.y" }    # exported output -> internal output
+    [subsystems.loop.blocks.sum]
+    type = "sum"
+
+Values are data: nothing is evaluated; functions are named 'module:function' and imported.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import tempfile
+import tomllib
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from .block import Block
+from .diagram import Diagram
+from .errors import BuildError, LtvffError
+from .system import System
+
+SIM_KEYS = ("Ts", "t_end", "log", "name")
+DIAGRAM_KEYS = ("blocks", "connect", "subsystems")
+SUBSYSTEM_KEYS = ("blocks", "connect", "inputs", "outputs")
+
+
+@dataclass
+class Spec:
+    """A parsed spec: the raw data (after overrides) and where it came from."""
+
+    data: dict[str, Any]
+    source: str = "<spec>"
+    extra_sections: tuple[str, ...] = field(default=())
+
+    @property
+    def name(self) -> str:
+        """The scenario name: sim.name, or the file's stem."""
+        given = self.data.get("sim", {}).get("name")
+        return str(given) if given else Path(self.source).stem
+
+    def sim(self) -> dict[str, Any]:
+        """The [sim] table, checked: Ts and t_end positive numbers, log a list of names."""
+        sim = self.data.get("sim")
+        if not isinstance(sim, dict):
+            raise BuildError("a spec needs a [sim] table with Ts (and usually t_end)", "sim")
+        for key in sim:
+            if key not in SIM_KEYS:
+                raise BuildError(f"unknown key; valid: {', '.join(SIM_KEYS)}", f"sim.{key}")
+        if "Ts" not in sim:
+            raise BuildError("missing: the base sample time in seconds", "sim.Ts")
+        for key in ("Ts", "t_end"):
+            value = sim.get(key, 1.0)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not (
+                math.isfinite(value) and value > 0
+            ):
+                raise BuildError(f"must be a positive number of seconds, got {value!r}",
+                                 f"sim.{key}")
+        log = sim.get("log")
+        if log is not None and not (isinstance(log, list) and all(isinstance(s, str) for s in log)):
+            raise BuildError(f"must be a list of 'block.port' names, got {log!r}", "sim.log")
+        return sim
+
+    def diagram(self) -> Diagram:
+        """The diagram the spec describes (unbuilt)."""
+        for key in self.data:
+            if key not in ("sim", *DIAGRAM_KEYS, *self.extra_sections):
+                valid = ", ".join(("sim", *DIAGRAM_KEYS, *self.extra_sections))
+                raise BuildError(f"unknown top-level key; valid: {valid}", key)
+        subsystems = _table(self.data, "subsystems", "subsystems")
+        return _diagram(self.name, self.data, subsystems, "", ())
+
+    def build(self, mode: str = "compiled") -> System:
+        """Validate, schedule and compile the spec's diagram."""
+        sim = self.sim()
+        diagram = self.diagram()
+        try:
+            return System(diagram, sim["Ts"], mode=mode, log=sim.get("log"), spec=self.data)
+        except LtvffError as exc:
+            if exc.key in ("Ts", "log"):
+                raise exc.at("sim") from None
+            raise
+
+    def with_overrides(self, assignments: Iterable[str]) -> Spec:
+        """A copy with 'dotted.key=value' assignments applied (values parsed as TOML)."""
+        data = copy.deepcopy(self.data)
+        for assignment in assignments:
+            key, value = parse_assignment(assignment)
+            set_dotted(data, key, value)
+        return Spec(data, self.source, self.extra_sections)
+
+    def to_toml(self) -> str:
+        """The spec as TOML text."""
+        return tomli_w.dumps(self.data)
+
+    def write(self, path: str | os.PathLike[str]) -> Path:
+        """Write the spec as TOML, atomically."""
+        return write_text_atomic(Path(path), self.to_toml())
+
+
+def write_text_atomic(path: Path, text: str) -> Path:
+    """Write `text` to `path` via a temporary file in the same folder and a rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "w") as handle:
+        handle.write(text)
+    os.replace(tmp, path)
+    return path
+
+
+def load_spec(path: str | os.PathLike[str], extra_sections: tuple[str, ...] = ()) -> Spec:
+    """Read a TOML spec file; syntax errors become BuildErrors naming the file and line."""
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise BuildError(f"cannot read spec file: {exc.strerror}", str(path)) from None
+    return parse_spec(text, str(path), extra_sections)
+
+
+def parse_spec(text: str, source: str = "<spec>", extra_sections: tuple[str, ...] = ()) -> Spec:
+    """Parse TOML spec text."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise BuildError(f"not valid TOML: {exc}", source) from None
+    return Spec(data, source, extra_sections)
+
+
+def parse_assignment(assignment: str) -> tuple[str, Any]:
+    """'a.b=value' as ('a.b', value): value read as a TOML value, else kept as a string."""
+    key, sep, raw = assignment.partition("=")
+    key = key.strip()
+    if not sep or not key or any(not part for part in key.split(".")):
+        raise BuildError(f"an override must read KEY=VALUE with a dotted KEY, got {assignment!r}")
+    try:
+        value = tomllib.loads(f"value = {raw.strip()}")["value"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return key, value
+
+
+def set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
+    """Set data[a][b][c] = value for key 'a.b.c'; every table on the way must exist."""
+    parts = key.split(".")
+    node: Any = data
+    for depth, part in enumerate(parts[:-1]):
+        if not isinstance(node, dict) or part not in node:
+            where = ".".join(parts[:depth]) or "the spec"
+            known = ", ".join(node) if isinstance(node, dict) else "none"
+            raise BuildError(f"{where} has no {part!r}; there: {known}", key)
+        node = node[part]
+    if not isinstance(node, dict):
+        raise BuildError(f"{'.'.join(parts[:-1])} is a value, not a table", key)
+    node[parts[-1]] = value
+
+
+def _table(data: Mapping[str, Any], name: str, key: str) -> dict[str, Any]:
+    table = data.get(name, {})
+    if not isinstance(table, dict):
+        raise BuildError(f"must be a table, got {table!r}", key)
+    return table
+
+
+def _diagram(name: str, data: Mapping[str, Any], subsystems: Mapping[str, Any], prefix: str,
+             within: tuple[str, ...]) -> Diagram:
+    diagram = Diagram(name)
+    for block_name, table in _table(data, "blocks", f"{prefix}blocks").items():
+        key = f"{prefix}blocks.{block_name}"
+        if not isinstance(table, dict) or not isinstance(table.get("type"), str):
+            raise BuildError('must be a table with type = "<block type>"', key)
+        params = {k: v for k, v in table.items() if k != "type"}
+        kind = table["type"]
+        try:
+            if kind in subsystems:
+                if params:
+                    raise BuildError(f"a subsystem takes no parameters here; set them in "
+                                     f"[subsystems.{kind}.blocks...]", next(iter(params)))
+                if kind in within:
+                    raise BuildError(f"subsystem {kind!r} contains itself", "type")
+                diagram.add(block_name, _subsystem(kind, subsystems, (*within, kind)))
+            else:
+                diagram.add(block_name, kind, **params)
+        except LtvffError as exc:
+            raise _under(exc, key, block_name) from None
+    wires = data.get("connect", [])
+    if not isinstance(wires, list):
+        raise BuildError('must be a list of "block.port -> block.port" strings', f"{prefix}connect")
+    for index, wire in enumerate(wires):
+        source, destination = _parse_wire(wire, f"{prefix}connect[{index}]")
+        diagram.connect(source, destination)
+    return diagram
+
+
+def _under(exc: LtvffError, key: str, block_name: str) -> LtvffError:
+    """Re-key an error raised while adding block `block_name` under spec key `key`."""
+    inner = exc.key or ""
+    if inner.startswith(f"{block_name}."):
+        inner = inner[len(block_name) + 1:]
+    elif inner == block_name:
+        inner = ""
+    return type(exc)(exc.message, f"{key}.{inner}" if inner else key)
+
+
+def _subsystem(kind: str, subsystems: Mapping[str, Any], within: tuple[str, ...]) -> Diagram:
+    key = f"subsystems.{kind}"
+    table = subsystems[kind]
+    if not isinstance(table, dict):
+        raise BuildError("must be a table", key)
+    for name in table:
+        if name not in SUBSYSTEM_KEYS:
+            raise BuildError(f"unknown key; valid: {', '.join(SUBSYSTEM_KEYS)}", f"{key}.{name}")
+    inner = _diagram(kind, table, subsystems, f"{key}.", within)
+    for exported, targets in _table(table, "inputs", f"{key}.inputs").items():
+        listed = [targets] if isinstance(targets, str) else targets
+        if not (isinstance(listed, list) and listed and all(isinstance(t, str) for t in listed)):
+            raise BuildError("must be an internal 'block.port' or a list of them",
+                             f"{key}.inputs.{exported}")
+        inner.export_input(exported, *listed)
+    for exported, target in _table(table, "outputs", f"{key}.outputs").items():
+        if not isinstance(target, str):
+            raise BuildError("must be an internal 'block.port'", f"{key}.outputs.{exported}")
+        inner.export_output(exported, target)
+    return inner
+
+
+def _parse_wire(wire: Any, key: str) -> tuple[str, str]:
+    if not isinstance(wire, str) or wire.count("->") != 1:
+        raise BuildError(f'must read "block.port -> block.port", got {wire!r}', key)
+    source, destination = (part.strip() for part in wire.split("->"))
+    for part in (source, destination):
+        if part.count(".") < 1 or " " in part or part.startswith(".") or part.endswith("."):
+            raise BuildError(f'must read "block.port -> block.port", got {wire!r}', key)
+    return source, destination
+
+
+# --- writing a diagram back ------------------------------------------------------------------
+
+
+def diagram_to_spec(diagram: Diagram, Ts: float, t_end: float | None = None,
+                    log: list[str] | None = None) -> Spec:
+    """The spec that reads back into this diagram (subsystems become [subsystems.NAME])."""
+    subsystems: dict[str, Any] = {}
+    data: dict[str, Any] = _diagram_data(diagram, subsystems)
+    sim: dict[str, Any] = {"name": diagram.name, "Ts": Ts}
+    if t_end is not None:
+        sim["t_end"] = t_end
+    chosen = log if log is not None else diagram.logged
+    if chosen is not None:
+        sim["log"] = list(chosen)
+    ordered = {"connect": data.pop("connect"), "sim": sim, **data}
+    if subsystems:
+        ordered["subsystems"] = subsystems
+    return Spec(ordered, diagram.name)
+
+
+def _diagram_data(diagram: Diagram, subsystems: dict[str, Any]) -> dict[str, Any]:
+    blocks: dict[str, Any] = {}
+    for name, element in diagram.elements.items():
+        if isinstance(element, Diagram):
+            blocks[name] = {"type": _subsystem_entry(element, subsystems)}
+        else:
+            blocks[name] = _block_entry(name, element)
+    return {"connect": [f"{s} -> {d}" for s, d in diagram.wires], "blocks": blocks}
+
+
+def _subsystem_entry(diagram: Diagram, subsystems: dict[str, Any]) -> str:
+    entry = _diagram_data(diagram, subsystems)
+    entry["inputs"] = {k: [str(t) for t in v] for k, v in diagram.exported_inputs.items()}
+    entry["outputs"] = {k: str(v) for k, v in diagram.exported_outputs.items()}
+    name, n = diagram.name, 1
+    while name in subsystems and subsystems[name] != entry:
+        n += 1
+        name = f"{diagram.name}_{n}"
+    subsystems[name] = entry
+    return name
+
+
+def _block_entry(name: str, block: Block) -> dict[str, Any]:
+    from .registry import block_type
+
+    try:
+        registered = block_type(block.type_name) if block.type_name else None
+    except BuildError:
+        registered = None
+    if registered is not type(block):
+        raise BuildError(f"block type {type(block).__name__} is not registered by name, so a "
+                         "spec cannot refer to it; decorate it with @blocks.register", name)
+    values = block.spec_values()
+    for param, value in values.items():
+        if isinstance(value, str) and value.startswith("<") or value is None:
+            raise BuildError(f"parameter {param!r} has no spec-file form ({value!r})", name)
+    return {"type": block.type_name, **values}
