@@ -9,7 +9,7 @@
     results["plant.y"]
 """
 
-from .block import Block
+from .block import Block, kernel
 from .diagram import BlockHandle, Diagram, PortRef
 from .errors import BuildError, LtvffError, SimulationError
 from .params import REQUIRED, Param
@@ -38,6 +38,7 @@ __all__ = [
     "block_type",
     "block_types",
     "diagram_to_spec",
+    "kernel",
     "load_spec",
     "parse_spec",
     "register",

@@ -159,6 +159,12 @@ class Block:
         return f"{type(self).__name__}({shown})"
 
 
+def kernel(function: Callable[..., None]) -> staticmethod:
+    """Decorator for a block's output/update kernel: njit with IEEE float semantics (x/0 = inf,
+    caught by the NaN/Inf check with its sample, instead of an exception without one)."""
+    return staticmethod(numba.njit(error_model="numpy")(function))
+
+
 def _check_rate(rate: Any) -> int:
     if isinstance(rate, bool) or not isinstance(rate, int | np.integer | float):
         raise BuildError(f"rate must be a positive integer (a multiple of Ts), got {rate!r}", "rate")
@@ -184,12 +190,12 @@ def _static(cls: type, name: str) -> Any:
 _JITTED: dict[Callable[..., Any], Any] = {}
 
 
-def _as_dispatcher(kernel: Callable[..., Any]) -> Any:
-    """A numba dispatcher for `kernel`, jitting plain Python functions once."""
-    if isinstance(kernel, numba.core.registry.CPUDispatcher):
-        return kernel
-    if not inspect.isfunction(kernel):
-        raise BuildError(f"kernel {kernel!r} is neither a function nor an njit dispatcher")
-    if kernel not in _JITTED:
-        _JITTED[kernel] = numba.njit(kernel)
-    return _JITTED[kernel]
+def _as_dispatcher(function: Callable[..., Any]) -> Any:
+    """A numba dispatcher for `function`, jitting plain Python functions once."""
+    if isinstance(function, numba.core.registry.CPUDispatcher):
+        return function
+    if not inspect.isfunction(function):
+        raise BuildError(f"kernel {function!r} is neither a function nor an njit dispatcher")
+    if function not in _JITTED:
+        _JITTED[function] = numba.njit(error_model="numpy")(function)
+    return _JITTED[function]

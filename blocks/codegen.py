@@ -185,5 +185,5 @@ def load_loop(source: str, layouts: Sequence[BlockLayout], python: bool) -> tupl
             module = _import_file(path, name + ("_py" if python else ""),
                                   _kernel_globals(layouts, python))
             function = module.run_chunk
-            _LOADED[(digest, python)] = function if python else numba.njit(cache=True)(function)
+            _LOADED[(digest, python)] = function if python else numba.njit(cache=True, error_model="numpy")(function)
         return _LOADED[(digest, python)], digest

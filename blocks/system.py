@@ -261,8 +261,16 @@ class Simulator:
         while remaining > 0:
             n = min(remaining, self.chunk)
             started = time.perf_counter()
-            status, i = self.system._run_chunk(self.k, n, Ts, self._sig, self._state,
-                                               self._params, self._log_buffer, self._log_index)
+            try:
+                status, i = self.system._run_chunk(self.k, n, Ts, self._sig, self._state,
+                                                   self._params, self._log_buffer,
+                                                   self._log_index)
+            except ArithmeticError as exc:  # a kernel jitted without error_model="numpy"
+                self._failed = SimulationError(
+                    f"a kernel raised {type(exc).__name__} ({exc}) in samples {self.k} to "
+                    f"{self.k + n - 1}; decorate kernels with @blocks.kernel to get the exact "
+                    "sample and port", results=self.results())
+                raise self._failed from None
             self.run_s += time.perf_counter() - started
             done = i + 1 if status == 2 else (i if status == 1 else n)
             self._deliver(done, loggers)

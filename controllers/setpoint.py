@@ -63,7 +63,7 @@ def evaluate_phase(
     t = np.asarray(t, dtype=float)
     clipped = np.clip(t, phase_start_times[0], phase_start_times[-1])
     index = np.searchsorted(phase_start_times, clipped, side="right") - 1
-    snap = np.where(t < phase_start_times[0], 0.0, snaps[index])
+    snap = snaps[index]
     p, v, a, j = _advance(start_states[index], snap, clipped - phase_start_times[index])
     return np.stack([p, v, a, j, snap])
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ..block import Block
+from ..block import Block, kernel
 from ..errors import BuildError
 from ..params import Param
 from ..registry import register
@@ -38,8 +38,7 @@ class Gain(Block):
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
         return {"K": np.ascontiguousarray(self._matrix())}
 
-    @staticmethod
-    @numba.njit
+    @kernel
     def output(t, p, x, u, y):
         matvec(p.K, u.u, y.y)
 
@@ -70,8 +69,7 @@ class Sum(Block):
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
         return {"signs": _parse_signs(self.signs)}
 
-    @staticmethod
-    @numba.njit
+    @kernel
     def output(t, p, x, u, y):
         for i in range(y.y.shape[0]):
             acc = 0.0
@@ -101,8 +99,7 @@ class Product(Block):
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
         return {"divide": np.array([c == "/" for c in self.ops], dtype=np.float64)}
 
-    @staticmethod
-    @numba.njit
+    @kernel
     def output(t, p, x, u, y):
         for i in range(y.y.shape[0]):
             acc = 1.0
@@ -145,8 +142,7 @@ class Saturation(Block):
         lower, upper = self._limits()
         return {"lower": lower, "upper": upper}
 
-    @staticmethod
-    @numba.njit
+    @kernel
     def output(t, p, x, u, y):
         for i in range(y.y.shape[0]):
             y.y[i] = min(max(u.u[i], p.lower[i]), p.upper[i])

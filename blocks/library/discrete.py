@@ -5,7 +5,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ..block import Block
+from ..block import Block, kernel
 from ..errors import BuildError
 from ..params import Param
 from ..registry import register
@@ -45,16 +45,14 @@ class Delay(Block):
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
         return {"shape": np.array([self.samples, self.width], dtype=np.int64)}
 
-    @staticmethod
-    @numba.njit
+    @kernel
     def output(t, p, x, u, y):
         width = p.shape[1]
         head = int(x[x.shape[0] - 1]) * width
         for i in range(width):
             y.y[i] = x[head + i]
 
-    @staticmethod
-    @numba.njit
+    @kernel
     def update(t, p, x, u):
         samples, width = p.shape[0], p.shape[1]
         position = int(x[x.shape[0] - 1])
@@ -105,14 +103,12 @@ class Integrator(Block):
         now = {"forward_euler": 0.0, "backward_euler": step, "trapezoidal": step / 2}[self.method]
         return {"now": np.array([now]), "later": np.array([step - now])}
 
-    @staticmethod
-    @numba.njit
+    @kernel
     def output(t, p, x, u, y):
         for i in range(x.shape[0]):
             y.y[i] = x[i] + p.now[0] * u.u[i]
 
-    @staticmethod
-    @numba.njit
+    @kernel
     def update(t, p, x, u):
         for i in range(x.shape[0]):
             x[i] += (p.now[0] + p.later[0]) * u.u[i]
@@ -168,14 +164,12 @@ class StateSpaceKernels(Block):
         A, B, C, D = (np.ascontiguousarray(M, dtype=np.float64) for M in self.matrices(dt))
         return {"A": A, "B": B, "C": C, "D": D, "work": np.zeros(A.shape[0])}
 
-    @staticmethod
-    @numba.njit
+    @kernel
     def output(t, p, x, u, y):
         matvec(p.C, x, y.y)
         matvec_add(p.D, u.u, y.y)
 
-    @staticmethod
-    @numba.njit
+    @kernel
     def update(t, p, x, u):
         matvec(p.A, x, p.work)
         matvec_add(p.B, u.u, p.work)

@@ -8,7 +8,7 @@ from functools import cache
 import numba
 import numpy as np
 
-from ..block import Block
+from ..block import Block, kernel
 from ..errors import BuildError
 from ..params import Param
 from ..registry import register
@@ -47,8 +47,7 @@ class Constant(_VectorSource):
     value = Param(1.0, "the constant output (scalar or vector)", shape=None)
     shaped = ("value",)
 
-    @staticmethod
-    @numba.njit
+    @kernel
     def output(t, p, x, u, y):
         y.y[:] = p.value
 
@@ -67,8 +66,7 @@ class Step(_VectorSource):
         return {"step_time": np.atleast_1d(self.parameters["step_time"]).astype(float),
                 **super().kernel_params(dt)}
 
-    @staticmethod
-    @numba.njit
+    @kernel
     def output(t, p, x, u, y):
         if t >= p.step_time[0]:
             y.y[:] = p.final
@@ -90,8 +88,7 @@ class Ramp(_VectorSource):
         return {"start_time": np.atleast_1d(self.parameters["start_time"]).astype(float),
                 **super().kernel_params(dt)}
 
-    @staticmethod
-    @numba.njit
+    @kernel
     def output(t, p, x, u, y):
         elapsed = max(t - p.start_time[0], 0.0)
         for i in range(y.y.shape[0]):
@@ -109,8 +106,7 @@ class Sine(_VectorSource):
     bias = Param(0.0, "offset", shape=None)
     shaped = ("amplitude", "frequency_hz", "phase", "bias")
 
-    @staticmethod
-    @numba.njit
+    @kernel
     def output(t, p, x, u, y):
         for i in range(y.y.shape[0]):
             y.y[i] = p.bias[i] + p.amplitude[i] * np.sin(
@@ -149,8 +145,7 @@ class Table(Block):
         return {"rows": rows, "times": self.times.astype(np.float64), "mode": np.array([mode]),
                 "dt": np.array([dt])}
 
-    @staticmethod
-    @numba.njit
+    @kernel
     def output(t, p, x, u, y):
         rows, times, n = p.rows, p.times, p.rows.shape[0]
         if p.mode[0] == 2.0:
@@ -173,7 +168,7 @@ class Table(Block):
 def _function_kernel(function: Callable[[float], object]) -> Callable[..., None]:
     """An output kernel calling the user's njit function of time (one per function)."""
 
-    @numba.njit
+    @numba.njit(error_model="numpy")
     def output(t, p, x, u, y):
         y.y[:] = function(t)
 

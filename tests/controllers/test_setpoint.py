@@ -25,6 +25,8 @@ DEFAULT = {"distance": 0.03, "v_max": 0.125, "a_max": 5.0, "j_max": 500.0, "s_ma
 TS = 1e-4
 BOUND_RTOL = 1e-9
 EXAMPLES = settings(max_examples=200, deadline=None)
+# Fewer for the tests that call evaluate() once per quadrature node (tens of microseconds each).
+QUADRATURE_EXAMPLES = settings(max_examples=100, deadline=None)
 
 
 class Bounds(NamedTuple):
@@ -84,15 +86,14 @@ def _assert_within_bounds(profile: SnapProfile, bounds: Bounds) -> None:
     assert np.all(np.abs(rows).max(axis=1) <= limits)
 
 
-def _assert_distance_exact(profile: SnapProfile) -> None:
-    """Position at and after the end equals h to 1e-12, and so does the integral of velocity."""
+def _assert_ends_at_distance(profile: SnapProfile) -> None:
+    """At rest at 0 before t0 and at h from the end on; the last phase ends at h to 1e-12."""
+    end = profile.end_time
+    t = np.array([profile.t0 - 1.0, np.nextafter(end, -np.inf), end, end + 1.0])
+    rows = profile.evaluate(t)
     h = profile.distance
-    end = profile.evaluate(np.array([profile.end_time, profile.end_time + 1.0]))
-    np.testing.assert_allclose(end[0], h, rtol=1e-12)
-    np.testing.assert_array_equal(end[1:], 0.0)
-    assert profile.evaluate(np.array([profile.t0 - 1.0]))[0, 0] == 0.0
-    integral = _integral(profile, 1, profile.t0, profile.end_time, h)
-    assert integral == pytest.approx(h, rel=1e-10)
+    np.testing.assert_allclose(rows[0], [0.0, h, h, h], rtol=1e-12, atol=0.0)
+    np.testing.assert_array_equal(rows[1:, [0, 2, 3]], 0.0)
 
 
 def _integral(plan: SnapProfile, row: int, start: float, stop: float, scale: float) -> float:
@@ -134,7 +135,7 @@ def test_default_scenario_segment_times(Ts: float | None) -> None:
     assert profile.end_time == pytest.approx(0.29, rel=1e-12)
     np.testing.assert_allclose(profile.scan_interval, (0.05, 0.25), rtol=1e-12)
     np.testing.assert_allclose(_peaks(profile)[1:], [0.125, 5.0, 500.0, 1e5], rtol=1e-12)
-    _assert_distance_exact(profile)
+    _assert_ends_at_distance(profile)
 
 
 @EXAMPLES
@@ -144,14 +145,17 @@ def test_bounds_respected(bounds: Bounds, t0: float) -> None:
     _assert_within_bounds(plan_snap_profile(*bounds, t0=t0), bounds)
 
 
-@EXAMPLES
+@QUADRATURE_EXAMPLES
 @given(BOUNDS, T0)
 def test_distance_exact(bounds: Bounds, t0: float) -> None:
     """The move covers exactly h: position at the end and the integral of velocity."""
-    _assert_distance_exact(plan_snap_profile(*bounds, t0=t0))
+    profile = plan_snap_profile(*bounds, t0=t0)
+    _assert_ends_at_distance(profile)
+    integral = _integral(profile, 1, t0, profile.end_time, profile.distance)
+    assert integral == pytest.approx(profile.distance, rel=1e-10)
 
 
-@EXAMPLES
+@QUADRATURE_EXAMPLES
 @given(BOUNDS, T0, st.floats(0.0, 1.0))
 def test_each_row_integrates_the_next(bounds: Bounds, t0: float, fraction: float) -> None:
     """From rest at t0, each of p, v, a, j at t0 + tau is the integral of the next row."""
@@ -199,13 +203,12 @@ def test_symmetric(bounds: Bounds, t0: float, fraction: float) -> None:
 def test_every_phase_that_lasts_saturates_its_bound(bounds: Bounds) -> None:
     """Time-optimality: constant jerk only at j_max, acceleration at a_max, velocity at v_max."""
     profile = plan_snap_profile(*bounds)
-    negligible = 1e-12 * profile.duration
     for duration, peak, bound in (
         (profile.t_j, profile.j, bounds.j_max),
         (profile.t_a, profile.a, bounds.a_max),
         (profile.t_v, profile.v, bounds.v_max),
     ):
-        assert duration <= negligible or peak == pytest.approx(bound, rel=1e-9)
+        assert duration == 0.0 or peak == pytest.approx(bound, rel=1e-12)
 
 
 def _grid_fastest(bounds: Bounds, horizon: float, n: int = 40) -> float:
@@ -309,7 +312,7 @@ def test_rounded_to_samples(bounds: Bounds, t0: float, exponent: float) -> None:
     profile = plan_snap_profile(*bounds, t0=t0, Ts=Ts)
     samples = profile.phase_durations / Ts
     np.testing.assert_allclose(samples, np.round(samples), rtol=0.0, atol=1e-9)
-    _assert_distance_exact(profile)
+    _assert_ends_at_distance(profile)
     _assert_within_bounds(profile, bounds)
     _assert_continuous(profile, _peaks(profile))
     fastest = plan_snap_profile(*bounds).duration

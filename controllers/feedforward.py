@@ -1,0 +1,347 @@
+"""Feedforward laws of MODEL.md section 4 and their feasibility checks (section 5).
+
+The per-sample parts are numba kernels on scalars, free of Python objects: the static compliance
+from its coefficient array, the reference from a setpoint phase table, the POI from
+controllers.poi. The LTV inverses are 2-state ODEs x' = f(t, x) driven by y_d'', integrated by
+fixed-step RK4 with substeps per sample (MODEL.md 6b); everything they read at a stage time is in
+one LTVInverse namedtuple, which kernels can also build from their parameter arrays.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import brentq, minimize_scalar
+
+from controllers.poi import OMEGA, R0, chain_rule, poi_cosine_values, poi_position
+from plants.compliance import StaticCompliance, compliance_model
+from plants.modes import beam_modes
+from plants.parameters import BeamParameters
+
+FloatArray = NDArray[np.float64]
+Trajectory = Callable[[FloatArray], FloatArray]
+
+COMPLIANCE_INVERSE = 0  # eq. 6: exact inverse of 1/(m p^2) + C(t), state [u, u']
+RESONANT = 1  # eq. 7-15, corrected k1, state [v, v']
+RESONANT_PRINTED_K1 = 2  # the same with the paper's printed k1 (MODEL.md 7.3), for comparison
+_REFINE_XATOL = 1e-12
+
+
+def compliance_coefficients(model: StaticCompliance) -> FloatArray:
+    """Coefficients of C(r) in ascending powers of r, for eval_compliance in kernels."""
+    return np.ascontiguousarray(model.polynomial.convert().coef, dtype=np.float64)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def eval_compliance(coeffs: FloatArray, r: float) -> tuple[float, float, float]:
+    """C(r), C_r(r), C_rr(r) of the polynomial with ascending coefficients (Horner)."""
+    c, c_r, c_rr = 0.0, 0.0, 0.0
+    for k in range(coeffs.shape[0] - 1, -1, -1):
+        c_rr = c_rr * r + 2.0 * c_r
+        c_r = c_r * r + c
+        c = c * r + coeffs[k]
+    return c, c_r, c_rr
+
+
+@numba.njit(cache=True, error_model="numpy")
+def phase_state(
+    t: float, times: FloatArray, states: FloatArray, snaps: FloatArray
+) -> tuple[float, float, float, float, float]:
+    """y_d, y_d', y_d'', y_d''', snap at t from a setpoint phase table (setpoint.evaluate_phase).
+
+    Same table and conventions as controllers.setpoint.evaluate_phase: constant-snap phases from
+    times[k] in state states[k] = [p, v, a, j]; before times[0] the first state with zero snap.
+    """
+    clipped = min(max(t, times[0]), times[-1])
+    k = np.searchsorted(times, clipped, side="right") - 1
+    s = 0.0 if t < times[0] else snaps[k]
+    dt = clipped - times[k]
+    p0, v0, a0, j0 = states[k, 0], states[k, 1], states[k, 2], states[k, 3]
+    p = p0 + dt * (v0 + dt * (a0 / 2.0 + dt * (j0 / 6.0 + dt * s / 24.0)))
+    v = v0 + dt * (a0 + dt * (j0 / 2.0 + dt * s / 6.0))
+    a = a0 + dt * (j0 + dt * s / 2.0)
+    return p, v, a, j0 + dt * s, s
+
+
+@numba.njit(cache=True, error_model="numpy")
+def acceleration_feedforward(m: float, a: float) -> float:
+    """Rigid-body feedforward u = m a_d."""
+    return m * a
+
+
+@numba.njit(cache=True, error_model="numpy")
+def snap_feedforward(m: float, a: float, s: float, C: float) -> float:
+    """Snap feedforward u = m a_d - m^2 C s_d: LTI with C = C0, LTV with C = C(t)."""
+    return m * a - m * m * C * s
+
+
+@numba.njit(cache=True, error_model="numpy")
+def compliance_inverse_rhs(
+    u: float, ud: float, ydd: float, C: float, Cd: float, Cdd: float, m: float
+) -> tuple[float, float]:
+    """(u', u'') of eq. 6, the exact inverse of 1/(m p^2) + C(t), driven by y_d''."""
+    udd = -(2.0 * Cd / C) * ud - ((1.0 + m * Cdd) / (m * C)) * u + ydd / C
+    return ud, udd
+
+
+@numba.njit(cache=True, error_model="numpy")
+def resonant_gains(
+    C: float,
+    Cd: float,
+    Cdd: float,
+    m: float,
+    omega_s: float,
+    zeta_s: float,
+    printed_k1: bool = False,
+) -> tuple[float, float, float]:
+    """k1, k2, k3 of v'' = k1 v' + k2 v + k3 y_d'' with D = 1 + omega_s^2 m C (MODEL.md 4, 7.3)."""
+    D = 1.0 + omega_s * omega_s * m * C
+    damping = 1.0 if printed_k1 else zeta_s
+    k1 = -2.0 * omega_s * (damping + omega_s * m * Cd) / D
+    k2 = -omega_s * omega_s * (1.0 + m * Cdd) / D
+    return k1, k2, omega_s * omega_s * m / D
+
+
+@numba.njit(cache=True, error_model="numpy")
+def resonant_rhs(
+    v: float,
+    vd: float,
+    ydd: float,
+    C: float,
+    Cd: float,
+    Cdd: float,
+    m: float,
+    omega_s: float,
+    zeta_s: float,
+    printed_k1: bool = False,
+) -> tuple[float, float]:
+    """(v', v'') = A(t) x + B(t) y_d'' of the resonant LTV inverse (eq. 15), x = [v, v']."""
+    k1, k2, k3 = resonant_gains(C, Cd, Cdd, m, omega_s, zeta_s, printed_k1)
+    return vd, k2 * v + k1 * vd + k3 * ydd
+
+
+@numba.njit(cache=True, error_model="numpy")
+def resonant_output(
+    v: float,
+    vd: float,
+    ydd: float,
+    C: float,
+    Cd: float,
+    Cdd: float,
+    m: float,
+    omega_s: float,
+    zeta_s: float,
+    printed_k1: bool = False,
+) -> float:
+    """u = C(t) x + D(t) y_d'' of eq. 15: C = [1 + k2/w^2, k1/w^2 + 2 zeta/w], D = k3/w^2."""
+    k1, k2, k3 = resonant_gains(C, Cd, Cdd, m, omega_s, zeta_s, printed_k1)
+    w2 = omega_s * omega_s
+    return (1.0 + k2 / w2) * v + (k1 / w2 + 2.0 * zeta_s / omega_s) * vd + (k3 / w2) * ydd
+
+
+class LTVInverse(NamedTuple):
+    """What an LTV inverse ODE reads at any time: law, constants, C(r), POI and setpoint tables."""
+
+    law: int
+    mass: float
+    omega_s: float
+    zeta_s: float
+    compliance: FloatArray
+    poi_r0: float
+    poi_w: float
+    phase_times: FloatArray
+    phase_states: FloatArray
+    phase_snaps: FloatArray
+
+
+def make_ltv_inverse(
+    law: int,
+    params: BeamParameters,
+    phase_table: tuple[FloatArray, FloatArray, FloatArray],
+    omega_s: float | None = None,
+    zeta_s: float = 0.15,
+    r0: float = R0,
+    w: float = OMEGA,
+) -> LTVInverse:
+    """The LTVInverse of one law for a beam and a setpoint phase table; omega_s None: omega_1."""
+    if law not in (COMPLIANCE_INVERSE, RESONANT, RESONANT_PRINTED_K1):
+        raise ValueError(f"unknown LTV feedforward law {law!r}")
+    if omega_s is None:
+        omega_s = float(beam_modes(params, 1).omega[0])
+    times, states, snaps = (np.array(a, dtype=np.float64, order="C") for a in phase_table)
+    return LTVInverse(
+        int(law),
+        params.mass,
+        float(omega_s),
+        float(zeta_s),
+        compliance_coefficients(compliance_model(params)),
+        float(r0),
+        float(w),
+        times,
+        states,
+        snaps,
+    )
+
+
+@numba.njit(cache=True, error_model="numpy")
+def ltv_signals(inv: LTVInverse, t: float) -> tuple[float, float, float, float]:
+    """y_d''(t), C(t), C'(t), C''(t): reference and compliance along the POI at time t."""
+    ydd = phase_state(t, inv.phase_times, inv.phase_states, inv.phase_snaps)[2]
+    r, rd, rdd = poi_cosine_values(t, inv.poi_r0, inv.poi_w)
+    C, C_r, C_rr = eval_compliance(inv.compliance, r)
+    Cd, Cdd = chain_rule(C_r, C_rr, rd, rdd)
+    return ydd, C, Cd, Cdd
+
+
+@numba.njit(cache=True, error_model="numpy")
+def ltv_derivative(inv: LTVInverse, t: float, x0: float, x1: float) -> tuple[float, float]:
+    """x' of the law's 2-state LTV inverse at time t and state (x0, x1)."""
+    ydd, C, Cd, Cdd = ltv_signals(inv, t)
+    if inv.law == COMPLIANCE_INVERSE:
+        return compliance_inverse_rhs(x0, x1, ydd, C, Cd, Cdd, inv.mass)
+    printed = inv.law == RESONANT_PRINTED_K1
+    return resonant_rhs(x0, x1, ydd, C, Cd, Cdd, inv.mass, inv.omega_s, inv.zeta_s, printed)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def ltv_output(inv: LTVInverse, t: float, x: FloatArray) -> float:
+    """The feedforward force u(t) from the inverse's state x at time t."""
+    if inv.law == COMPLIANCE_INVERSE:
+        return x[0]
+    ydd, C, Cd, Cdd = ltv_signals(inv, t)
+    printed = inv.law == RESONANT_PRINTED_K1
+    return resonant_output(x[0], x[1], ydd, C, Cd, Cdd, inv.mass, inv.omega_s, inv.zeta_s, printed)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def ltv_rk4_step(inv: LTVInverse, x: FloatArray, t: float, Ts: float, substeps: int = 4) -> None:
+    """Advance the state x in place from t to t + Ts by `substeps` classical RK4 steps."""
+    h = Ts / substeps
+    x0, x1 = x[0], x[1]
+    for i in range(substeps):
+        ti = t + i * h
+        a0, a1 = ltv_derivative(inv, ti, x0, x1)
+        b0, b1 = ltv_derivative(inv, ti + h / 2.0, x0 + h / 2.0 * a0, x1 + h / 2.0 * a1)
+        c0, c1 = ltv_derivative(inv, ti + h / 2.0, x0 + h / 2.0 * b0, x1 + h / 2.0 * b1)
+        d0, d1 = ltv_derivative(inv, ti + h, x0 + h * c0, x1 + h * c1)
+        x0 += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+        x1 += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+    x[0], x[1] = x0, x1
+
+
+@numba.njit(cache=True, error_model="numpy")
+def ltv_feedforward_samples(
+    inv: LTVInverse, t0: float, Ts: float, n: int, substeps: int = 4
+) -> FloatArray:
+    """u at t0 + k Ts, k < n, from rest at t0: the per-sample loop a feedforward block runs."""
+    x = np.zeros(2)
+    u = np.empty(n)
+    for k in range(n):
+        t = t0 + k * Ts
+        u[k] = ltv_output(inv, t, x)
+        ltv_rk4_step(inv, x, t, Ts, substeps)
+    return u
+
+
+def _scalar(f: Trajectory) -> Callable[[float], float]:
+    """f as a function of one float, for scipy's scalar root finders and minimisers."""
+    return lambda t: float(f(np.asarray(t, dtype=float)))
+
+
+def _refined_minimum(f: Trajectory, times: FloatArray) -> tuple[float, float]:
+    """(t, f(t)) at the minimum of f over a dense time grid, refined between its neighbours."""
+    values = f(times)
+    i = int(np.argmin(values))
+    lo, hi = times[max(i - 1, 0)], times[min(i + 1, times.size - 1)]
+    if hi <= lo:
+        return float(times[i]), float(values[i])
+    refined = minimize_scalar(
+        _scalar(f), bounds=(lo, hi), method="bounded", options={"xatol": _REFINE_XATOL}
+    )
+    if refined.fun < values[i]:
+        return float(refined.x), float(refined.fun)
+    return float(times[i]), float(values[i])
+
+
+def _first_nonpositive(f: Trajectory, times: FloatArray, fallback: float) -> float:
+    """Earliest t where f(t) <= 0 on the grid, refined by brentq; fallback if no sample is."""
+    values = f(times)
+    bad = np.flatnonzero(values <= 0.0)
+    if bad.size == 0:
+        return fallback
+    i = int(bad[0])
+    if i == 0:
+        return float(times[0])
+    return float(brentq(_scalar(f), times[i - 1], times[i], xtol=_REFINE_XATOL))
+
+
+def _checked_times(times: ArrayLike) -> FloatArray:
+    """A strictly increasing 1-D float grid of at least two times, or ValueError."""
+    grid = np.asarray(times, dtype=float)
+    if grid.ndim != 1 or grid.size < 2 or np.any(np.diff(grid) <= 0.0):
+        raise ValueError("times must be a strictly increasing 1-D grid of at least two times")
+    return grid
+
+
+def _compliance_along(model: StaticCompliance, r_of_t: Trajectory) -> Trajectory:
+    """t -> C(r_p(t))."""
+    return lambda t: model(r_of_t(t))
+
+
+def check_feasibility(
+    model: StaticCompliance,
+    m: float,
+    omega_s: float,
+    times: ArrayLike,
+    r_of_t: Trajectory = poi_position,
+) -> None:
+    """ValueError unless D(t) = 1 + omega_s^2 m C(r_p(t)) > 0 over the trajectory (eq. 16)."""
+    if not (np.isfinite(omega_s) and omega_s > 0.0 and np.isfinite(m) and m > 0.0):
+        raise ValueError(f"omega_s and m must be finite and > 0, got {omega_s!r}, {m!r}")
+    grid = _checked_times(times)
+    compliance = _compliance_along(model, r_of_t)
+    t_min, C_min = _refined_minimum(compliance, grid)
+    if 1.0 + omega_s**2 * m * C_min > 0.0:
+        return
+    t_bad = _first_nonpositive(lambda t: 1.0 + omega_s**2 * m * compliance(t), grid, t_min)
+    raise ValueError(
+        f"resonant feedforward infeasible: D(t) = 1 + omega_s^2 m C(t) <= 0 from t = "
+        f"{t_bad:.6g} s (r_p = {float(r_of_t(np.asarray(t_bad))):.6g} m) with omega_s = "
+        f"{omega_s:.6g} rad/s; the largest admissible omega_s is {1.0 / np.sqrt(-m * C_min):.6g}"
+        f" rad/s (set by C = {C_min:.6g} m/N at t = {t_min:.6g} s, "
+        f"r_p = {float(r_of_t(np.asarray(t_min))):.6g} m)"
+    )
+
+
+def check_compliance_invertible(
+    model: StaticCompliance, times: ArrayLike, r_of_t: Trajectory = poi_position
+) -> None:
+    """ValueError if C(r_p(t)) reaches zero over the trajectory: eq. 6 divides by C."""
+    grid = _checked_times(times)
+    compliance = _compliance_along(model, r_of_t)
+    sign = float(np.sign(compliance(grid[:1])[0]))
+
+    def signed(t: FloatArray) -> FloatArray:
+        """C(t) with the sign of C(t0): reaches zero where C does."""
+        return sign * compliance(t)
+
+    t_min, value = _refined_minimum(signed, grid)
+    if sign != 0.0 and value > 0.0:
+        return
+    t_bad = _first_nonpositive(signed, grid, t_min) if sign != 0.0 else float(grid[0])
+    raise ValueError(
+        f"compliance inverse (eq. 6) singular: C(t) reaches zero at t = {t_bad:.6g} s "
+        f"(r_p = {float(r_of_t(np.asarray(t_bad))):.6g} m), where 1/C is unbounded"
+    )
+
+
+def nominal_compliance(
+    model: StaticCompliance, times: ArrayLike, r_of_t: Trajectory = poi_position
+) -> float:
+    """Default C0 of the LTI snap feedforward: the time mean of C(r_p(t)) over the times."""
+    grid = _checked_times(times)
+    return float(np.trapezoid(model(r_of_t(grid)), grid) / (grid[-1] - grid[0]))

@@ -1,0 +1,191 @@
+"""Stability and margins of the sampled loop C(z) P(z, r_p) with the POI frozen at r_p.
+
+The plant (plants.lti.modal_state_space) is ZOH-discretised at Ts, the controller is a discrete
+state space (controllers.pid.tustin). Stability comes from the eigenvalues of the discrete closed
+loop (negative feedback of y on e = y_d - y); margins from L(e^{j w Ts}) on a dense grid up to
+Nyquist, each crossing refined with scipy.optimize. Conventions follow python-control: the gain
+margin is the one nearest to 1 (in log) over the -180 deg crossings, the phase margin the smallest
+in magnitude over the unit-gain crossings, the modulus margin min |1 + L|.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.signal
+from numpy.typing import NDArray
+from scipy.optimize import brentq, minimize_scalar
+
+from controllers.pid import DiscreteStateSpace
+from plants.lti import modal_state_space
+from plants.parameters import BeamParameters
+
+FloatArray = NDArray[np.float64]
+ComplexArray = NDArray[np.complex128]
+_XTOL = 1e-10  # rad/s, crossing frequencies
+
+
+@dataclass(frozen=True)
+class LoopMargins:
+    """Margins of the loop at one frozen r_p; frequencies in Hz, inf where no crossing exists."""
+
+    r_p: float
+    stable: bool
+    spectral_radius: float
+    gain_margin: float
+    gain_margin_hz: float
+    phase_margin_deg: float
+    crossover_hz: float
+    modulus_margin: float
+    modulus_margin_hz: float
+
+
+def discrete_plant(
+    params: BeamParameters, n_modes: int, r_p: float, Ts: float
+) -> DiscreteStateSpace:
+    """Exact ZOH discretisation at Ts of the frozen-POI modal plant u -> y(r_p)."""
+    plant = modal_state_space(params, n_modes, r_p)
+    A, B, C, D, _ = scipy.signal.cont2discrete((plant.A, plant.B, plant.C, plant.D), Ts, "zoh")
+    return DiscreteStateSpace(A, B, C, D)
+
+
+def closed_loop_matrix(plant: DiscreteStateSpace, controller: DiscreteStateSpace) -> FloatArray:
+    """State matrix of the loop u = K(y_d - y) on [plant state, controller state] (D_plant = 0)."""
+    if np.any(plant.D != 0.0):
+        raise ValueError("the sampled plant must be strictly proper (ZOH of a strictly proper P)")
+    Ap, Bp, Cp = plant.A, plant.B, plant.C
+    Ak, Bk, Ck, Dk = controller
+    return np.block([[Ap - Bp @ Dk @ Cp, Bp @ Ck], [-Bk @ Cp, Ak]])
+
+
+def spectral_radius(plant: DiscreteStateSpace, controller: DiscreteStateSpace) -> float:
+    """Largest |eigenvalue| of the sampled closed loop: stable when below 1."""
+    return float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(plant, controller)))))
+
+
+def _response(system: DiscreteStateSpace, z: ComplexArray) -> ComplexArray:
+    """SISO C (zI - A)^-1 B + D at the points z, by batched solves."""
+    eye = np.eye(system.A.shape[0])
+    resolvent = np.linalg.solve(z[:, None, None] * eye - system.A, system.B[None, :, :])
+    return (system.C[None, :, :] @ resolvent)[:, 0, 0] + system.D[0, 0]
+
+
+def loop_response(
+    plant: DiscreteStateSpace, controller: DiscreteStateSpace, omega: FloatArray, Ts: float
+) -> ComplexArray:
+    """L(e^{j omega Ts}) = C(z) P(z) at angular frequencies omega [rad/s]."""
+    z = np.exp(1j * np.asarray(omega, dtype=float) * Ts)
+    return _response(controller, z) * _response(plant, z)
+
+
+def _roots(f: Callable[[float], float], omega: FloatArray, values: FloatArray) -> FloatArray:
+    """Every root of f between grid points where its sampled values change sign (brentq)."""
+    crossings = np.flatnonzero(np.sign(values[:-1]) * np.sign(values[1:]) < 0.0)
+    return np.array([brentq(f, omega[i], omega[i + 1], xtol=_XTOL) for i in crossings])
+
+
+def _gain_margin(
+    loop: Callable[[FloatArray], ComplexArray], omega: FloatArray
+) -> tuple[float, float]:
+    """(margin, omega) at the -180 deg crossing with 1/|L| nearest 1 in log, or (inf, inf)."""
+    candidates = _roots(lambda w: float(loop(np.array([w]))[0].imag), omega, loop(omega).imag)
+    values = loop(candidates) if candidates.size else np.empty(0, complex)
+    negative = values.real < 0.0
+    if not negative.any():
+        return math.inf, math.inf
+    margins = 1.0 / np.abs(values[negative])
+    best = int(np.argmin(np.abs(np.log(margins))))
+    return float(margins[best]), float(candidates[negative][best])
+
+
+def _phase_margin(
+    loop: Callable[[FloatArray], ComplexArray], omega: FloatArray
+) -> tuple[float, float]:
+    """(degrees, omega) of the unit-gain crossing with the smallest |phase margin|."""
+    crossings = _roots(
+        lambda w: math.log(abs(loop(np.array([w]))[0])), omega, np.log(np.abs(loop(omega)))
+    )
+    if crossings.size == 0:
+        return math.inf, math.inf
+    margins = np.remainder(np.degrees(np.angle(loop(crossings))), 360.0) - 180.0
+    best = int(np.argmin(np.abs(margins)))
+    return float(margins[best]), float(crossings[best])
+
+
+def _modulus_margin(
+    loop: Callable[[FloatArray], ComplexArray], omega: FloatArray
+) -> tuple[float, float]:
+    """(min |1 + L|, omega) from the grid minimum refined between its neighbours."""
+    distance = np.abs(1.0 + loop(omega))
+    i = int(np.argmin(distance))
+    lo, hi = omega[max(i - 1, 0)], omega[min(i + 1, omega.size - 1)]
+    refined = minimize_scalar(
+        lambda w: float(np.abs(1.0 + loop(np.array([w])))[0]),
+        bounds=(lo, hi),
+        method="bounded",
+        options={"xatol": _XTOL},
+    )
+    if refined.fun < distance[i]:
+        return float(refined.fun), float(refined.x)
+    return float(distance[i]), float(omega[i])
+
+
+def frequency_grid(Ts: float, f_min_hz: float = 0.1, n_points: int = 6000) -> FloatArray:
+    """Log-spaced angular frequencies from f_min_hz up to Nyquist pi/Ts [rad/s]."""
+    return np.logspace(math.log10(2.0 * math.pi * f_min_hz), math.log10(math.pi / Ts), n_points)
+
+
+def margins_at(
+    plant: DiscreteStateSpace,
+    controller: DiscreteStateSpace,
+    Ts: float,
+    r_p: float,
+    omega: FloatArray,
+) -> LoopMargins:
+    """Stability and margins of one sampled loop (r_p only labels the result)."""
+    radius = spectral_radius(plant, controller)
+
+    def loop(w: FloatArray) -> ComplexArray:
+        """L at angular frequencies w."""
+        return loop_response(plant, controller, w, Ts)
+
+    hz = 1.0 / (2.0 * math.pi)
+    gm, w_gm = _gain_margin(loop, omega)
+    pm, w_pm = _phase_margin(loop, omega)
+    mm, w_mm = _modulus_margin(loop, omega)
+    return LoopMargins(r_p, radius < 1.0, radius, gm, w_gm * hz, pm, w_pm * hz, mm, w_mm * hz)
+
+
+def loop_margins(
+    params: BeamParameters,
+    controller: DiscreteStateSpace,
+    Ts: float,
+    positions: Iterable[float],
+    n_modes: int = 5,
+    f_min_hz: float = 0.1,
+    n_points: int = 6000,
+) -> list[LoopMargins]:
+    """LoopMargins of the sampled loop with the plant frozen at each r_p in positions."""
+    omega = frequency_grid(Ts, f_min_hz, n_points)
+    return [
+        margins_at(discrete_plant(params, n_modes, r_p, Ts), controller, Ts, float(r_p), omega)
+        for r_p in positions
+    ]
+
+
+def unstable_positions(
+    params: BeamParameters,
+    controller: DiscreteStateSpace,
+    Ts: float,
+    positions: Iterable[float],
+    n_modes: int = 5,
+) -> list[float]:
+    """The r_p values whose frozen sampled closed loop has an eigenvalue on or outside |z| = 1."""
+    return [
+        float(r_p)
+        for r_p in positions
+        if spectral_radius(discrete_plant(params, n_modes, r_p, Ts), controller) >= 1.0
+    ]

@@ -1,0 +1,121 @@
+"""The feedback controller: PID with lead and second-order low-pass (MODEL.md sections 6, 8).
+
+C(s) = (kp + ki/s + kd s/(1 + s/w_d)) w_lp^2/(s^2 + 2 zeta_lp w_lp s + w_lp^2). Loop shaping
+sets it as the series K (1 + w_i/s) (1 + s/w_z)/(1 + s/w_p) times the low-pass, with w_z and w_p
+a lead ratio below and above the crossover w_c, w_i a ratio below it, and K such that the loop
+with the rigid body 1/(m s^2) has unit gain at w_c. Discretised by Tustin at the sample time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+import scipy.linalg
+import scipy.signal
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+ComplexArray = NDArray[np.complex128]
+
+
+class DiscreteStateSpace(NamedTuple):
+    """x[k+1] = A x[k] + B e[k], u[k] = C x[k] + D e[k] (SISO, 2-D arrays)."""
+
+    A: FloatArray
+    B: FloatArray
+    C: FloatArray
+    D: FloatArray
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    """Parallel PID gains, derivative filter pole w_d [rad/s] and the low-pass [rad/s, -]."""
+
+    kp: float
+    ki: float
+    kd: float
+    derivative_pole: float
+    lowpass: float
+    lowpass_damping: float = 0.7
+
+    def __post_init__(self) -> None:
+        for name in ("derivative_pole", "lowpass", "lowpass_damping"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+
+
+def _series_pid(
+    K: float, integrator: float, zero: float, pole: float, lowpass: float, damping: float
+) -> PIDGains:
+    """Parallel gains of K (1 + w_i/s)(1 + s/w_z)/(1 + s/w_p) (matching powers of s)."""
+    kp = K * (1.0 + integrator / zero - integrator / pole)
+    return PIDGains(kp, K * integrator, K / zero - kp / pole, pole, lowpass, damping)
+
+
+def loop_shaped_pid(
+    mass: float,
+    crossover_hz: float = 100.0,
+    lead_ratio: float = 3.0,
+    integrator_ratio: float = 10.0,
+    lowpass_ratio: float = 6.0,
+    lowpass_damping: float = 0.7,
+) -> PIDGains:
+    """The PID of MODEL.md section 8: lead zero w_c/ratio, pole w_c ratio, unit rigid loop gain."""
+    if not (math.isfinite(mass) and mass > 0.0):
+        raise ValueError(f"mass must be finite and > 0, got {mass!r}")
+    wc = 2.0 * math.pi * crossover_hz
+    shape = (wc / integrator_ratio, wc / lead_ratio, wc * lead_ratio, wc * lowpass_ratio)
+    unit = _series_pid(1.0, *shape, lowpass_damping)
+    gain = mass * wc**2 / abs(complex(frequency_response(unit, [wc])[0]))
+    return _series_pid(gain, *shape, lowpass_damping)
+
+
+def transfer_function(gains: PIDGains) -> tuple[FloatArray, FloatArray]:
+    """(num, den) of C(s), highest power first, den monic."""
+    wd, wl, z = gains.derivative_pole, gains.lowpass, gains.lowpass_damping
+    pid_num = np.array([gains.kp + gains.kd * wd, gains.kp * wd + gains.ki, gains.ki * wd])
+    pid_den = np.array([1.0, wd, 0.0])
+    return wl**2 * pid_num, np.polymul(pid_den, [1.0, 2.0 * z * wl, wl**2])
+
+
+def frequency_response(gains: PIDGains, omega: ArrayLike) -> ComplexArray:
+    """C(j omega) at angular frequencies omega [rad/s]."""
+    num, den = transfer_function(gains)
+    s = 1j * np.asarray(omega, dtype=float)
+    return np.polyval(num, s) / np.polyval(den, s)
+
+
+def _balanced_state_space(num: FloatArray, den: FloatArray) -> tuple[FloatArray, ...]:
+    """A realisation of num/den with states scaled by powers of 2 to balance [[A, B], [C, 0]].
+
+    The companion form of tf2ss spans 30 decades here; the balanced one keeps rounding small.
+    """
+    A, B, C, D = scipy.signal.tf2ss(num, den)
+    n = A.shape[0]
+    augmented = np.block([[A, B], [C, np.zeros((1, 1))]])
+    _, (scale, _) = scipy.linalg.matrix_balance(augmented, permute=False, separate=True)
+    state, signal = scale[:n], scale[n]
+    return A * state / state[:, None], B * signal / state[:, None], C * state / signal, D
+
+
+def tustin(gains: PIDGains, Ts: float, prewarp_hz: float | None = None) -> DiscreteStateSpace:
+    """Tustin (bilinear) discretisation at Ts; with prewarp_hz, exact at that frequency.
+
+    Prewarping maps s = (w0/tan(w0 Ts/2)) (z - 1)/(z + 1): the plain bilinear map of scipy at
+    the equivalent sample time 2 tan(w0 Ts/2)/w0 (the discrete system still runs at Ts).
+    """
+    if not (math.isfinite(Ts) and Ts > 0.0):
+        raise ValueError(f"sample time Ts must be finite and > 0, got {Ts!r}")
+    dt = Ts
+    if prewarp_hz is not None:
+        w0 = 2.0 * math.pi * prewarp_hz
+        if not 0.0 < w0 * Ts < math.pi:
+            raise ValueError(f"prewarp frequency must lie in (0, Nyquist), got {prewarp_hz!r} Hz")
+        dt = 2.0 * math.tan(w0 * Ts / 2.0) / w0
+    continuous = _balanced_state_space(*transfer_function(gains))
+    A, B, C, D, _ = scipy.signal.cont2discrete(continuous, dt, method="bilinear")
+    return DiscreteStateSpace(*(np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B, C, D)))

@@ -1,0 +1,82 @@
+"""The compiled-loop cache: keyed by structure and kernel sources, not by numeric values."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+
+from blocks import Diagram
+
+from .test_semantics import Ts, closed_loop
+
+USER_BLOCK = '''
+import blocks
+
+
+@blocks.register
+class Scale{n}(blocks.Block):
+    """y = FACTOR * u (FACTOR written into the source)."""
+
+    type_name = "test_scale_{n}"
+    inputs = {{"u": 1}}
+    outputs = {{"y": 1}}
+
+    @blocks.kernel
+    def output(t, p, x, u, y):
+        y.y[0] = {factor} * u.u[0]
+'''
+
+
+def load_user_block(folder: Path, n: int, factor: float) -> type:
+    path = folder / f"user_block_{n}.py"
+    path.write_text(USER_BLOCK.format(n=n, factor=factor))
+    spec = importlib.util.spec_from_file_location(f"user_block_{n}_{factor:g}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return getattr(module, f"Scale{n}")
+
+
+def scaled_ramp(block) -> Diagram:
+    d = Diagram()
+    d.add("r", "ramp")
+    d.add("s", block)
+    d.connect("r.y", "s.u")
+    return d
+
+
+def test_editing_a_kernel_invalidates_the_cache(tmp_path):
+    first = scaled_ramp(load_user_block(tmp_path, 1, 2.0)()).build(Ts)
+    edited = scaled_ramp(load_user_block(tmp_path, 1, 3.0)()).build(Ts)
+    assert first.source == edited.source and first.digest != edited.digest
+    t = np.arange(5) * Ts
+    np.testing.assert_allclose(first.run(samples=5)["s.y"], 2 * t)
+    np.testing.assert_allclose(edited.run(samples=5)["s.y"], 3 * t)
+
+
+def test_changing_a_numeric_parameter_does_not_recompile():
+    a, b = closed_loop(3.0).build(Ts), closed_loop(4.0).build(Ts)
+    assert a.digest == b.digest and a._run_chunk is b._run_chunk
+    assert not np.array_equal(a.run(samples=10)["plant.y"], b.run(samples=10)["plant.y"])
+
+
+def test_a_second_process_loads_the_loop_from_disk():
+    """After this process compiled the loop, a fresh interpreter finds it in numba's cache."""
+    closed_loop(5.0).build(Ts)
+    script = textwrap.dedent("""
+        from tests.engine.test_semantics import closed_loop, Ts
+        system = closed_loop(5.0).build(Ts)
+        stats = system._run_chunk.stats
+        print(sum(stats.cache_hits.values()), sum(stats.cache_misses.values()))
+    """)
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, cwd=root,
+        env={**os.environ, "PYTHONPATH": str(root)}, check=True,
+    ).stdout.split()
+    assert out == ["1", "0"], out

@@ -1,0 +1,127 @@
+"""The step API, chunking, loggers, results files and subsystems."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from blocks import BuildError, Diagram, Results
+
+from .test_semantics import Ts, closed_loop
+
+
+@pytest.fixture(scope="module")
+def loop_system():
+    return closed_loop(20.0).build(Ts)
+
+
+def test_advance_read_change_go_on(loop_system):
+    """Run 30 samples at K = 20, switch to K = 50, run on: each segment has its closed form."""
+    sim = loop_system.simulator()
+    sim.advance(30)
+    assert sim.k == 30 and sim.time == pytest.approx(30 * Ts)
+    y30 = sim.state("plant")[0]
+    assert y30 == pytest.approx(1 - (1 - 20 * Ts) ** 30, rel=1e-12)
+    np.testing.assert_allclose(sim.signal("plant.y"), [1 - (1 - 20 * Ts) ** 29], rtol=1e-12)
+    sim.set_param("ctrl.gain", 50.0)
+    sim.advance_to(0.5)
+    assert sim.k == 50
+    y = sim.results()["plant.y"]
+    k = np.arange(20)
+    expected = 1 - (1 - y30) * (1 - 50 * Ts) ** k
+    np.testing.assert_allclose(y[30:], expected, rtol=1e-12)
+    # the system itself is untouched: a new simulation uses the built gain
+    assert loop_system.simulator()._params[loop_system._layouts[2].param_slots[0]][0, 0] == 20.0
+
+
+def test_set_param_rejects_structural_changes(loop_system):
+    sim = loop_system.simulator()
+    with pytest.raises(BuildError, match="rebuild"):
+        sim.set_param("ctrl.gain", [[1.0, 2.0]])
+    with pytest.raises(BuildError, match="unknown parameter 'gian'"):
+        sim.set_param("ctrl.gian", 1.0)
+    with pytest.raises(BuildError, match="no block 'nope'"):
+        sim.set_param("nope.gain", 1.0)
+
+
+def test_chunking_does_not_change_results(loop_system):
+    whole = loop_system.run(samples=1000, chunk=4096)
+    pieces = loop_system.run(samples=1000, chunk=7)
+    np.testing.assert_array_equal(whole["plant.y"], pieces["plant.y"])
+
+
+class Collect:
+    """A logger that keeps what it receives."""
+
+    def __init__(self):
+        self.started, self.finished, self.chunks = 0, 0, []
+
+    def start(self, system, samples):
+        self.started = samples
+
+    def chunk(self, t, signals):
+        self.chunks.append((t, signals))
+
+    def finish(self):
+        self.finished += 1
+
+
+def test_loggers_receive_every_chunk(loop_system):
+    logger = Collect()
+    results = loop_system.run(samples=100, chunk=32, loggers=[logger], keep=False)
+    assert logger.started == 100 and logger.finished == 1
+    assert [len(t) for t, _ in logger.chunks] == [32, 32, 32, 4]
+    t = np.concatenate([t for t, _ in logger.chunks])
+    np.testing.assert_allclose(t, np.arange(100) * Ts)
+    y = np.concatenate([s["plant.y"] for _, s in logger.chunks])
+    np.testing.assert_allclose(y, 1 - (1 - 20 * Ts) ** np.arange(100), rtol=1e-12)
+    assert results.samples == 0  # keep=False: nothing held in memory
+
+
+def test_results_round_trip_through_npz(loop_system, tmp_path):
+    results = loop_system.run(samples=50)
+    path = results.save(tmp_path / "out" / "results.npz")
+    loaded = Results.load(path)
+    assert list(loaded) == list(results)
+    np.testing.assert_array_equal(loaded.t, results.t)
+    np.testing.assert_array_equal(loaded["plant.y"], results["plant.y"])
+    assert loaded.metadata["timing"].keys() == {"build_s", "compile_s", "run_s"}
+    assert loaded.metadata["versions"]["numba"]
+    assert [p.name for p in path.parent.iterdir()] == ["results.npz"]  # no temporary left
+
+
+def test_log_selects_signals():
+    results = closed_loop(1.0).build(Ts, log=["plant.y", "err"]).run(samples=3)
+    assert list(results) == ["plant.y", "err.y"]
+    with pytest.raises(BuildError, match="cannot log 'plnt.y'"):
+        closed_loop(1.0).build(Ts, log=["plnt.y"])
+
+
+def loop_subsystem() -> Diagram:
+    inner = Diagram("p_loop")
+    inner.add("err", "sum", signs="+-")
+    inner.add("ctrl", "gain", gain=20.0)
+    inner.add("plant", "lti", num=[1.0], den=[1.0, 0.0])
+    inner.connect("err.y", "ctrl.u")
+    inner.connect("ctrl.y", "plant.u")
+    inner.connect("plant.y", "err.u2")
+    inner.export_input("r", "err.u1")
+    inner.export_output("y", "plant.y")
+    return inner
+
+
+def test_subsystem_flattens_with_dotted_names():
+    outer = Diagram("outer")
+    outer.add("ref", "step")
+    loop = outer.add("loop", loop_subsystem())
+    outer.add("twice", "gain", gain=2.0)
+    outer.connect("ref.y", loop.r)
+    outer.connect(loop.y, "twice.u")
+    system = outer.build(Ts)
+    assert "loop.plant.y" in system.signals and "loop.y" in system.signals
+    results = system.run(samples=40)
+    expected = 1 - (1 - 20 * Ts) ** np.arange(40)
+    np.testing.assert_allclose(results["loop.plant.y"], expected, rtol=1e-12)
+    np.testing.assert_allclose(results["twice.y"], 2 * expected, rtol=1e-12)
+    with pytest.raises(BuildError, match="has no port 'z'"):
+        _ = loop.z
