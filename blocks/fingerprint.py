@@ -49,23 +49,32 @@ def _referenced(func: types.FunctionType) -> list[tuple[str, Any]]:
     return named + [(name, cell.cell_contents) for name, cell in cells]
 
 
+def reachable_functions(*objects: Any) -> list[types.FunctionType]:
+    """The Python functions behind `objects` and every function they reach by globals/closures."""
+    found: dict[int, types.FunctionType] = {}
+    pending = list(objects)
+    while pending:
+        func = _python_function(pending.pop())
+        if func is None or id(func) in found:
+            continue
+        found[id(func)] = func
+        pending += [value for _, value in _referenced(func)]
+    return list(found.values())
+
+
 def fingerprint(*objects: Any) -> str:
     """Hex digest of the sources and frozen constants reachable from the given functions."""
     digest = hashlib.sha256()
-    seen: set[int] = set()
-    pending = list(objects)
-    while pending:
-        obj = pending.pop()
-        func = _python_function(obj)
-        if func is None or id(func) in seen:
-            continue
-        seen.add(id(func))
+    for func in reachable_functions(*objects):
         digest.update(f"{func.__module__}.{func.__qualname__}\n{_source(func)}".encode())
         for name, value in _referenced(func):
-            if _python_function(value) is not None:
-                pending.append(value)
-            else:
-                token = _value_token(value)
-                if token is not None:
-                    digest.update(f"{name}={token}\n".encode())
+            token = None if _python_function(value) is not None else _value_token(value)
+            if token is not None:
+                digest.update(f"{name}={token}\n".encode())
     return digest.hexdigest()
+
+
+def importable(*objects: Any) -> bool:
+    """Whether every reachable function lives in an imported module (numba's disk cache
+    re-imports it when it loads a cached caller; exec'd or unregistered modules cannot be)."""
+    return all(inspect.getmodule(func) is not None for func in reachable_functions(*objects))

@@ -311,8 +311,8 @@ def check_feasibility(
     raise ValueError(
         f"resonant feedforward infeasible: D(t) = 1 + omega_s^2 m C(t) <= 0 from t = "
         f"{t_bad:.6g} s (r_p = {float(r_of_t(np.asarray(t_bad))):.6g} m) with omega_s = "
-        f"{omega_s:.6g} rad/s; the largest admissible omega_s is {1.0 / np.sqrt(-m * C_min):.6g}"
-        f" rad/s (set by C = {C_min:.6g} m/N at t = {t_min:.6g} s, "
+        f"{omega_s:.6g} rad/s; largest admissible omega_s = {1.0 / np.sqrt(-m * C_min):.6g} "
+        f"rad/s (set by C = {C_min:.6g} m/N at t = {t_min:.6g} s, "
         f"r_p = {float(r_of_t(np.asarray(t_min))):.6g} m)"
     )
 

@@ -10,10 +10,13 @@ four durations: t_s (constant snap), t_j (constant jerk), t_a (constant accelera
 
 all proportional to s. The planner takes each duration in turn, from t_s up, as the largest one
 that keeps every peak within its bound with the durations above it still zero (the paper's
-sequence of checks); in a short move one of the distance, velocity or acceleration checks is
-the binding one and the durations above it stay zero. With a sample time Ts each duration is
-rounded up to whole samples and s lowered (which lowers J, A and V with it) so the bounds still
-hold and the distance is exact.
+sequence of checks): t_s is the least of j/s, (a/s)^(1/2), (v/(2s))^(1/3) and (h/(8s))^(1/4);
+t_j the least of the roots of A = a, V = v and h = 2 V (2 t_s + t_j) (a cubic); t_a of V = v
+and h = V (2 (2 t_s + t_j) + t_a); t_v completes the distance. In a short move the distance
+(or a low velocity or acceleration bound) binds early and the durations above it stay zero, so
+a phase of constant jerk, acceleration or velocity lasts only where that bound is reached.
+With a sample time Ts each duration is rounded up to whole samples and s lowered (which lowers
+J, A and V with it) so that the bounds still hold and the distance is exact.
 """
 
 from __future__ import annotations
@@ -32,6 +35,12 @@ PhaseTable = tuple[FloatArray, FloatArray, FloatArray]
 # Snap signs of the acceleration part (phases 1-7); the deceleration part is its negative.
 _ACCELERATION_SIGNS = (1.0, 0.0, -1.0, 0.0, -1.0, 0.0, 1.0)
 _PHASE_SIGNS = np.array([*_ACCELERATION_SIGNS, 0.0, *(-x for x in _ACCELERATION_SIGNS)])
+# 0 where a component of [p, v, a, j] vanishes exactly at a phase start: the jerk of the
+# constant-acceleration phases (0-based 3, 7, 11) and the acceleration of the cruise (7). The
+# propagation leaves rounding residue there, which a long constant phase would integrate.
+_EXACT_ZEROS = np.ones((_PHASE_SIGNS.size, 4))
+_EXACT_ZEROS[[3, 7, 11], 3] = 0.0
+_EXACT_ZEROS[7, 2] = 0.0
 # Tolerance on t / Ts before rounding up, so that exact multiples stay exact.
 _SAMPLE_TOLERANCE = 1e-9
 # Relative size below which a computed duration is rounding residue, and zero.
@@ -63,7 +72,7 @@ def evaluate_phase(
     t = np.asarray(t, dtype=float)
     clipped = np.clip(t, phase_start_times[0], phase_start_times[-1])
     index = np.searchsorted(phase_start_times, clipped, side="right") - 1
-    snap = snaps[index]
+    snap = np.where(t < phase_start_times[0], 0.0, snaps[index])
     p, v, a, j = _advance(start_states[index], snap, clipped - phase_start_times[index])
     return np.stack([p, v, a, j, snap])
 
@@ -78,11 +87,11 @@ class _PhaseTableEvaluator:
         return evaluate_phase(t, *self.phase_table)
 
 
-def _read_only(*arrays: FloatArray) -> PhaseTable:
-    """The arrays, made read-only so a cached phase table cannot be altered."""
-    for array in arrays:
+def _read_only(starts: FloatArray, states: FloatArray, snaps: FloatArray) -> PhaseTable:
+    """A phase table of read-only arrays, so that a cached one cannot be altered."""
+    for array in (starts, states, snaps):
         array.setflags(write=False)
-    return arrays  # type: ignore[return-value]
+    return starts, states, snaps
 
 
 @dataclass(frozen=True)
@@ -137,8 +146,8 @@ class SnapProfile(_PhaseTableEvaluator):
         durations = self.phase_durations
         snaps = np.append(_PHASE_SIGNS * self.s, 0.0)
         states = np.zeros((durations.size + 1, 4))
-        for k, dt in enumerate(durations):
-            states[k + 1] = _advance(states[k], snaps[k], dt)
+        for k, dt in enumerate(durations[:-1]):
+            states[k + 1] = np.array(_advance(states[k], snaps[k], dt)) * _EXACT_ZEROS[k + 1]
         # The end state is rest at the target by construction; integration matches it to rounding.
         states[-1] = (self.distance, 0.0, 0.0, 0.0)
         starts = self.t0 + self.phase_offsets
@@ -254,6 +263,7 @@ def plan_snap_profile(
     bounds and the exact distance (the paper's discrete-time version).
     """
     distance = _check_positive("distance", distance)
+    # In the order of _unit_peaks: jerk, acceleration, velocity, distance.
     limits = np.array(
         [
             _check_positive("j_max", j_max),

@@ -23,8 +23,8 @@ class _VectorSource(Block):
     def check(self) -> None:
         sizes = {name: self.parameters[name].size for name in self.shaped}
         for name in self.shaped:
-            if self.parameters[name].ndim > 1:
-                raise BuildError("must be a scalar or a vector", name)
+            if self.parameters[name].ndim > 1 or sizes[name] == 0:
+                raise BuildError("must be a scalar or a non-empty vector", name)
         widths = {s for s in sizes.values() if s != 1}
         if len(widths) > 1:
             raise BuildError(f"vector parameters must have one length, got {sizes}",

@@ -87,12 +87,12 @@ def _assert_within_bounds(profile: SnapProfile, bounds: Bounds) -> None:
 
 
 def _assert_ends_at_distance(profile: SnapProfile) -> None:
-    """At rest at 0 before t0 and at h from the end on; the last phase ends at h to 1e-12."""
+    """At rest at 0 before t0 and at h from the end on; the last phase ends at h to 1e-13."""
     end = profile.end_time
     t = np.array([profile.t0 - 1.0, np.nextafter(end, -np.inf), end, end + 1.0])
     rows = profile.evaluate(t)
     h = profile.distance
-    np.testing.assert_allclose(rows[0], [0.0, h, h, h], rtol=1e-12, atol=0.0)
+    np.testing.assert_allclose(rows[0], [0.0, h, h, h], rtol=1e-13, atol=0.0)
     np.testing.assert_array_equal(rows[1:, [0, 2, 3]], 0.0)
 
 
@@ -152,20 +152,18 @@ def test_distance_exact(bounds: Bounds, t0: float) -> None:
     profile = plan_snap_profile(*bounds, t0=t0)
     _assert_ends_at_distance(profile)
     integral = _integral(profile, 1, t0, profile.end_time, profile.distance)
-    assert integral == pytest.approx(profile.distance, rel=1e-10)
+    assert integral == pytest.approx(profile.distance, rel=1e-12)
 
 
 @QUADRATURE_EXAMPLES
-@given(BOUNDS, T0, st.floats(0.0, 1.0))
-def test_each_row_integrates_the_next(bounds: Bounds, t0: float, fraction: float) -> None:
-    """From rest at t0, each of p, v, a, j at t0 + tau is the integral of the next row."""
+@given(BOUNDS, T0, st.floats(0.0, 1.0), st.integers(0, 3))
+def test_each_row_integrates_the_next(bounds: Bounds, t0: float, fraction: float, row: int) -> None:
+    """From rest at t0, p, v, a or j at t0 + tau is the integral of the next row up to tau."""
     profile = plan_snap_profile(*bounds, t0=t0)
     tau = t0 + fraction * profile.duration
-    rows = profile.evaluate(np.array([tau]))[:, 0]
-    peaks = _peaks(profile)
-    for row in range(4):
-        integral = _integral(profile, row + 1, t0, tau, peaks[row])
-        assert abs(integral - rows[row]) <= 1e-9 * peaks[row]
+    value = profile.evaluate(tau)[row]
+    scale = _peaks(profile)[row]
+    assert abs(_integral(profile, row + 1, t0, tau, scale) - value) <= 1e-9 * scale
 
 
 @EXAMPLES
@@ -245,56 +243,62 @@ def _cubic_jerk_time(t_s: float, c: float) -> float:
     return brentq(lambda x: (t_s + x) * (2 * t_s + x) ** 2 - c, 0.0, c ** (1 / 3), xtol=1e-16)
 
 
+def _quadratic_time(p: float, q: float, r: float) -> float:
+    """The positive x with (x + p)(x + q) = r, textbook form."""
+    return -(p + q) / 2 + math.sqrt(((p - q) / 2) ** 2 + r)
+
+
 def _shrunk(**changes: float) -> Bounds:
     """The default scenario with some bounds or the distance changed."""
     return Bounds(**{**DEFAULT, **changes})
 
 
-# (bounds, expected (t_s, t_j, t_a, t_v)) for each way a short move stops below the bounds.
-_S, _J, _A = 1e5, 500.0, 5.0
+# Default bounds: t_s = j/s = 5 ms reaches j_max, t_j = a/j - t_s = 5 ms reaches a_max.
+_S, _J, _A, _T_S, _T_J = 1e5, 500.0, 5.0, 5e-3, 5e-3
+# Each way a move stops below some bounds: (bounds, expected (t_s, t_j, t_a), whether it
+# cruises at v_max, then t_v = h / v_max - (4 t_s + 2 t_j + t_a), or has t_v = 0).
 SHORT_MOVES = {
     "distance at snap level": (
         _shrunk(distance=1e-9),
-        ((1e-9 / (8 * _S)) ** 0.25, 0.0, 0.0, 0.0),
+        ((1e-9 / (8 * _S)) ** 0.25, 0.0, 0.0),
+        False,
     ),
     "distance at jerk level": (
         _shrunk(distance=1e-3),
-        (5e-3, _cubic_jerk_time(5e-3, 1e-3 / (2 * _J)), 0.0, 0.0),
+        (_T_S, _cubic_jerk_time(_T_S, 1e-3 / (2 * _J)), 0.0),
+        False,
     ),
     "distance at acceleration level": (
         _shrunk(distance=4e-3),
-        (5e-3, 5e-3, -0.0225 + math.sqrt(0.0075**2 + 4e-3 / _A), 0.0),
+        (_T_S, _T_J, _quadratic_time(2 * _T_S + _T_J, 2 * (2 * _T_S + _T_J), 4e-3 / _A)),
+        False,
     ),
     "velocity at snap level": (
         _shrunk(v_max=1e-4),
-        ((1e-4 / (2 * _S)) ** (1 / 3), 0.0, 0.0, 0.03 / 1e-4 - 4 * (1e-4 / (2 * _S)) ** (1 / 3)),
+        ((1e-4 / (2 * _S)) ** (1 / 3), 0.0, 0.0),
+        True,
     ),
     "velocity at jerk level": (
         _shrunk(v_max=0.05),
-        (5e-3, -7.5e-3 + math.sqrt(2.5e-3**2 + 0.05 / _J), 0.0, None),
+        (_T_S, _quadratic_time(_T_S, 2 * _T_S, 0.05 / _J), 0.0),
+        True,
     ),
     "acceleration at snap level": (
         _shrunk(a_max=1.0),
-        (math.sqrt(1.0 / _S), 0.0, 0.125 - 2 * math.sqrt(1.0 / _S), None),
+        (math.sqrt(1.0 / _S), 0.0, 0.125 / 1.0 - 2 * math.sqrt(1.0 / _S)),
+        True,
     ),
 }
 
 
 @pytest.mark.parametrize("name", SHORT_MOVES)
 def test_short_move_cases(name: str) -> None:
-    """Each case of the paper's sequence of checks, against its closed form (t_v from h)."""
-    bounds, expected = SHORT_MOVES[name]
+    """Each case of the paper's sequence of checks against its closed form, and the grid."""
+    bounds, (t_s, t_j, t_a), cruising = SHORT_MOVES[name]
     profile = plan_snap_profile(*bounds)
-    t_s, t_j, t_a, t_v = expected
-    accelerating = 4 * t_s + 2 * t_j + t_a
-    if t_v is None:
-        t_v = bounds.distance / profile.v - accelerating
-    np.testing.assert_allclose(
-        (profile.t_s, profile.t_j, profile.t_a, profile.t_v),
-        (t_s, t_j, t_a, t_v),
-        rtol=1e-12,
-        atol=1e-15,
-    )
+    t_v = bounds.distance / bounds.v_max - (4 * t_s + 2 * t_j + t_a) if cruising else 0.0
+    planned = (profile.t_s, profile.t_j, profile.t_a, profile.t_v)
+    np.testing.assert_allclose(planned, (t_s, t_j, t_a, t_v), rtol=1e-12, atol=1e-15)
     _assert_within_bounds(profile, bounds)
     assert profile.duration <= _grid_fastest(bounds, profile.duration) * (1.0 + 1e-12)
 
@@ -317,6 +321,15 @@ def test_rounded_to_samples(bounds: Bounds, t0: float, exponent: float) -> None:
     _assert_continuous(profile, _peaks(profile))
     fastest = plan_snap_profile(*bounds).duration
     assert fastest * (1.0 - 1e-12) <= profile.duration <= fastest + 15 * Ts
+
+
+def test_evaluate_shapes_and_read_only_table() -> None:
+    """evaluate() keeps the shape of t behind the 5 rows; the cached phase table is frozen."""
+    profile = plan_snap_profile(**DEFAULT)
+    assert profile.evaluate(0.1).shape == (5,)
+    assert profile.evaluate(np.zeros((2, 3))).shape == (5, 2, 3)
+    with pytest.raises(ValueError, match="read-only"):
+        profile.phase_table[1][0, 0] = 1.0
 
 
 ARGUMENTS = ["distance", "v_max", "a_max", "j_max", "s_max", "Ts"]
