@@ -121,8 +121,7 @@ class TimeVaryingOutputPlant(Block):
     type_name = "time_varying_output_plant"
     A = Param(doc="continuous-time state matrix (n x n)", shape=(None, None))
     B = Param(doc="continuous-time input vector (n)", shape=(None,))
-    row_function = Param(doc="njit f(t, row) writing the output row c(t) into row",
-                         kind="function")
+    row_function = Param(doc="njit f(t, row) writing the output row c(t) into row", kind="function")
     inputs = {"u": 1}
     outputs = {"y": 1}
     feedthrough = {"y": ()}
@@ -154,8 +153,10 @@ class TimeVaryingOutputPlant(Block):
 def flexible_plant() -> tuple[np.ndarray, np.ndarray]:
     """Continuous (A, B) of states [p, p', q1, q1', ..., q5, q5']: rigid body and five modes."""
     omega = 2.0 * np.pi * MODE_HZ
-    modes = [np.array([[0.0, 1.0], [-w * w, -2.0 * z * w]])
-             for w, z in zip(omega, MODE_DAMPING, strict=True)]
+    modes = [
+        np.array([[0.0, 1.0], [-w * w, -2.0 * z * w]])
+        for w, z in zip(omega, MODE_DAMPING, strict=True)
+    ]
     A = scipy.linalg.block_diag(np.array([[0.0, 1.0], [0.0, 0.0]]), *modes)
     B = np.zeros(A.shape[0])
     B[1] = 1.0 / MASS
@@ -181,15 +182,21 @@ def tustin(system: StateSpaceMatrices, dt: float) -> StateSpaceMatrices:
     A, B, C, D = system
     ima = np.eye(A.shape[0]) - A * dt / 2
     Bd = np.linalg.solve(ima, B * dt)
-    return StateSpaceMatrices(np.linalg.solve(ima, np.eye(A.shape[0]) + A * dt / 2), Bd,
-                              np.linalg.solve(ima.T, C.T).T, D + C @ Bd / 2)
+    return StateSpaceMatrices(
+        np.linalg.solve(ima, np.eye(A.shape[0]) + A * dt / 2),
+        Bd,
+        np.linalg.solve(ima.T, C.T).T,
+        D + C @ Bd / 2,
+    )
 
 
 def controller_transfer_function() -> tuple[np.ndarray, np.ndarray]:
     """PI x lead x biproper second-order roll-off, unit loop gain at the crossover (4 states)."""
     wc = 2.0 * np.pi * CROSSOVER_HZ
     num = np.polymul(np.polymul([1.0, wc / 5], [3 / wc, 1.0]), [1 / (10 * wc) ** 2, 0.1 / wc, 1.0])
-    den = np.polymul(np.polymul([1.0, 0.0], [1 / (3 * wc), 1.0]), [1 / (5 * wc) ** 2, 0.28 / wc, 1.0])
+    den = np.polymul(
+        np.polymul([1.0, 0.0], [1 / (3 * wc), 1.0]), [1 / (5 * wc) ** 2, 0.28 / wc, 1.0]
+    )
     s = 1j * wc
     loop = np.polyval(num, s) / np.polyval(den, s) * ACTUATOR_GAIN / (MASS * s * s)
     return num / abs(loop), den
@@ -224,8 +231,9 @@ def frozen_spectral_radius(design: RepresentativeDesign, sweep: float) -> float:
     output_row(np.arccos(sweep) / SWEEP_RAD_S, row)
     Ac, Bc, Cc, Dc = design.controller
     b = design.actuator_gain * design.plant_Bd[:, None]
-    closed = np.block([[design.plant_Ad - Dc[0, 0] * b @ row[None, :], b @ Cc],
-                       [-Bc @ row[None, :], Ac]])
+    closed = np.block(
+        [[design.plant_Ad - Dc[0, 0] * b @ row[None, :], b @ Cc], [-Bc @ row[None, :], Ac]]
+    )
     return float(np.max(np.abs(np.linalg.eigvals(closed))))
 
 
@@ -235,16 +243,22 @@ def frozen_spectral_radius(design: RepresentativeDesign, sweep: float) -> float:
 def build_diagram(design: RepresentativeDesign) -> Diagram:
     """The closed loop as an engine diagram (the plant is this file's block)."""
     d = Diagram("representative")
-    d.add("reference", "sine", amplitude=design.reference_amplitude,
-          frequency_hz=design.reference_hz)
+    d.add(
+        "reference", "sine", amplitude=design.reference_amplitude, frequency_hz=design.reference_hz
+    )
     d.add("error", "sum", signs="+-")
     d.add("controller", "state_space", **design.controller._asdict())
     d.add("actuator", "gain", gain=design.actuator_gain)
-    d.add("plant", TimeVaryingOutputPlant(A=design.plant_A, B=design.plant_B,
-                                          row_function=output_row))
-    for source, destination in (("reference.y", "error.u1"), ("plant.y", "error.u2"),
-                                ("error.y", "controller.u"), ("controller.y", "actuator.u"),
-                                ("actuator.y", "plant.u")):
+    d.add(
+        "plant", TimeVaryingOutputPlant(A=design.plant_A, B=design.plant_B, row_function=output_row)
+    )
+    for source, destination in (
+        ("reference.y", "error.u1"),
+        ("plant.y", "error.u2"),
+        ("error.y", "controller.u"),
+        ("controller.y", "actuator.u"),
+        ("actuator.y", "plant.u"),
+    ):
         d.connect(source, destination)
     return d
 
@@ -258,10 +272,21 @@ def build_system(design: RepresentativeDesign) -> System:
 
 
 @numba.njit
-def handwritten_loop(Ts: float, amplitude: float, frequency_hz: float, Ac: np.ndarray,
-                     Bc: np.ndarray, Cc: np.ndarray, Dc: np.ndarray, gain: float,
-                     Ad: np.ndarray, Bd: np.ndarray, error: np.ndarray, force: np.ndarray,
-                     output: np.ndarray) -> None:
+def handwritten_loop(
+    Ts: float,
+    amplitude: float,
+    frequency_hz: float,
+    Ac: np.ndarray,
+    Bc: np.ndarray,
+    Cc: np.ndarray,
+    Dc: np.ndarray,
+    gain: float,
+    Ad: np.ndarray,
+    Bd: np.ndarray,
+    error: np.ndarray,
+    force: np.ndarray,
+    output: np.ndarray,
+) -> None:
     """The representative loop fused by hand, writing the logged signals into the arrays."""
     xc, work_c = np.zeros(Ac.shape[0]), np.zeros(Ac.shape[0])
     xp, work_p, row = np.zeros(Ad.shape[0]), np.zeros(Ad.shape[0]), np.zeros(Ad.shape[0])
@@ -281,9 +306,16 @@ def handwritten_loop(Ts: float, amplitude: float, frequency_hz: float, Ac: np.nd
 def run_handwritten(design: RepresentativeDesign, samples: int) -> dict[str, np.ndarray]:
     """Run the hand loop for `samples` samples; the logged signals by the engine's names."""
     logged = {name: np.empty(samples) for name in LOGGED}
-    handwritten_loop(design.Ts, design.reference_amplitude, design.reference_hz,
-                     *design.controller, design.actuator_gain, design.plant_Ad, design.plant_Bd,
-                     *logged.values())
+    handwritten_loop(
+        design.Ts,
+        design.reference_amplitude,
+        design.reference_hz,
+        *design.controller,
+        design.actuator_gain,
+        design.plant_Ad,
+        design.plant_Bd,
+        *logged.values(),
+    )
     return logged
 
 
@@ -306,16 +338,25 @@ def python_control_loop(design: RepresentativeDesign) -> Any:
     systems = [
         control.summing_junction(inputs=["r", "-y"], output="e", name="error"),
         control.ss(*design.controller, dt=Ts, inputs="e", outputs="v", name="controller"),
-        control.ss([], [], [], [[design.actuator_gain]], dt=Ts, inputs="v", outputs="f",
-                   name="actuator"),
-        control.nlsys(plant_update, plant_output, inputs="f", outputs="y",
-                      states=design.plant_A.shape[0], dt=Ts, name="plant"),
+        control.ss(
+            [], [], [], [[design.actuator_gain]], dt=Ts, inputs="v", outputs="f", name="actuator"
+        ),
+        control.nlsys(
+            plant_update,
+            plant_output,
+            inputs="f",
+            outputs="y",
+            states=design.plant_A.shape[0],
+            dt=Ts,
+            name="plant",
+        ),
     ]
     return control.interconnect(systems, inplist="r", outlist=["e", "f", "y"], dt=Ts)
 
 
-def run_python_control(design: RepresentativeDesign, loop: Any,
-                       samples: int) -> dict[str, np.ndarray]:
+def run_python_control(
+    design: RepresentativeDesign, loop: Any, samples: int
+) -> dict[str, np.ndarray]:
     """Simulate the python-control loop from rest; the logged signals by the engine's names."""
     import control
 

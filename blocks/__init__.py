@@ -1,12 +1,12 @@
 """ltvff's engine: discrete-time block diagrams compiled into one numba loop.
 
-    from blocks import Diagram
-    d = Diagram()
-    d.add("src", "step")
-    d.add("plant", "lti", num=[1.0], den=[1.0, 1.0])
-    d.connect("src.y", "plant.u")
-    results = d.build(Ts=1e-3).run(t_end=5.0)
-    results["plant.y"]
+from blocks import Diagram
+d = Diagram()
+d.add("src", "step")
+d.add("plant", "lti", num=[1.0], den=[1.0, 1.0])
+d.connect("src.y", "plant.u")
+results = d.build(Ts=1e-3).run(t_end=5.0)
+results["plant.y"]
 """
 
 from .block import Block, kernel
@@ -32,8 +32,8 @@ __all__ = [
     "ProgressBar",
     "Results",
     "SimulationError",
-    "Spec",
     "Simulator",
+    "Spec",
     "System",
     "block_type",
     "block_types",

@@ -167,9 +167,13 @@ def kernel(function: Callable[..., None]) -> staticmethod:
 
 def _check_rate(rate: Any) -> int:
     if isinstance(rate, bool) or not isinstance(rate, int | np.integer | float):
-        raise BuildError(f"rate must be a positive integer (a multiple of Ts), got {rate!r}", "rate")
+        raise BuildError(
+            f"rate must be a positive integer (a multiple of Ts), got {rate!r}", "rate"
+        )
     if not float(rate).is_integer() or rate < 1:
-        raise BuildError(f"rate must be a positive integer (a multiple of Ts), got {rate!r}", "rate")
+        raise BuildError(
+            f"rate must be a positive integer (a multiple of Ts), got {rate!r}", "rate"
+        )
     return int(rate)
 
 

@@ -42,7 +42,8 @@ def _value_token(value: Any) -> str | None:
 
 def _referenced(func: types.FunctionType) -> list[tuple[str, Any]]:
     named = [
-        (name, func.__globals__[name]) for name in func.__code__.co_names
+        (name, func.__globals__[name])
+        for name in func.__code__.co_names
         if name in func.__globals__
     ]
     cells = zip(func.__code__.co_freevars, func.__closure__ or (), strict=True)

@@ -75,7 +75,7 @@ class Param:
         return f"{what}, {default}" + (f": {self.doc}" if self.doc else "")
 
     def validate(self, value: Any) -> Any:
-        """The value in canonical form, or a BuildError (key = parameter name) saying what is valid."""
+        """The value in canonical form, or a BuildError (key: this parameter) saying why."""
         checked = _VALIDATORS[self.kind](self, value)
         if self.minimum is not None and np.any(np.asarray(checked) < self.minimum):
             raise BuildError(f"must be >= {self.minimum:g}, got {to_plain(checked)!r}", self.name)
@@ -96,9 +96,7 @@ def _number(param: Param, value: Any) -> np.ndarray:
             expected = {0: "a scalar", 1: "a vector", 2: "a matrix"}.get(
                 len(param.shape), f"an array of {len(param.shape)} dimensions"
             )
-            raise BuildError(
-                f"must be {expected}, got an array of shape {array.shape}", param.name
-            )
+            raise BuildError(f"must be {expected}, got an array of shape {array.shape}", param.name)
         for axis, (want, got) in enumerate(zip(param.shape, array.shape, strict=True)):
             if want is not None and want != got:
                 raise BuildError(

@@ -28,8 +28,9 @@ class Logger(Protocol):
 class ProgressBar:
     """A one-line bar on a terminal, shown once the run is expected to last over `after_s`."""
 
-    def __init__(self, stream: TextIO | None = None, after_s: float = 2.0,
-                 force: bool = False) -> None:
+    def __init__(
+        self, stream: TextIO | None = None, after_s: float = 2.0, force: bool = False
+    ) -> None:
         self.stream = stream or sys.stderr
         self.after_s = after_s
         self.force = force

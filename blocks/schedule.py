@@ -220,6 +220,10 @@ def output_calls(flat: FlatDiagram) -> list[str]:
             continue
         path = port[0]
         calls.append(path)
-        done = [o for o, ins in feeds[path].items() if all(flat.sources[(path, u)] in ready for u in ins)]
+        done = [
+            o
+            for o, ins in feeds[path].items()
+            if all(flat.sources[(path, u)] in ready for u in ins)
+        ]
         ready.update((path, out) for out in done)
     return calls

@@ -71,11 +71,14 @@ class Spec:
             raise BuildError("missing: the base sample time in seconds", "sim.Ts")
         for key in ("Ts", "t_end"):
             value = sim.get(key, 1.0)
-            if isinstance(value, bool) or not isinstance(value, int | float) or not (
-                math.isfinite(value) and value > 0
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or not (math.isfinite(value) and value > 0)
             ):
-                raise BuildError(f"must be a positive number of seconds, got {value!r}",
-                                 f"sim.{key}")
+                raise BuildError(
+                    f"must be a positive number of seconds, got {value!r}", f"sim.{key}"
+                )
         log = sim.get("log")
         if log is not None and not (isinstance(log, list) and all(isinstance(s, str) for s in log)):
             raise BuildError(f"must be a list of 'block.port' names, got {log!r}", "sim.log")
@@ -181,8 +184,13 @@ def _table(data: Mapping[str, Any], name: str, key: str) -> dict[str, Any]:
     return table
 
 
-def _diagram(name: str, data: Mapping[str, Any], subsystems: Mapping[str, Any], prefix: str,
-             within: tuple[str, ...]) -> Diagram:
+def _diagram(
+    name: str,
+    data: Mapping[str, Any],
+    subsystems: Mapping[str, Any],
+    prefix: str,
+    within: tuple[str, ...],
+) -> Diagram:
     diagram = Diagram(name)
     for block_name, table in _table(data, "blocks", f"{prefix}blocks").items():
         key = f"{prefix}blocks.{block_name}"
@@ -193,8 +201,11 @@ def _diagram(name: str, data: Mapping[str, Any], subsystems: Mapping[str, Any], 
         try:
             if kind in subsystems:
                 if params:
-                    raise BuildError(f"a subsystem takes no parameters here; set them in "
-                                     f"[subsystems.{kind}.blocks...]", next(iter(params)))
+                    raise BuildError(
+                        f"a subsystem takes no parameters here; set them in "
+                        f"[subsystems.{kind}.blocks...]",
+                        next(iter(params)),
+                    )
                 if kind in within:
                     raise BuildError(f"subsystem {kind!r} contains itself", "type")
                 diagram.add(block_name, _subsystem(kind, subsystems, (*within, kind)))
@@ -215,7 +226,7 @@ def _under(exc: LtvffError, key: str, block_name: str) -> LtvffError:
     """Re-key an error raised while adding block `block_name` under spec key `key`."""
     inner = exc.key or ""
     if inner.startswith(f"{block_name}."):
-        inner = inner[len(block_name) + 1:]
+        inner = inner[len(block_name) + 1 :]
     elif inner == block_name:
         inner = ""
     return type(exc)(exc.message, f"{key}.{inner}" if inner else key)
@@ -233,8 +244,9 @@ def _subsystem(kind: str, subsystems: Mapping[str, Any], within: tuple[str, ...]
     for exported, targets in _table(table, "inputs", f"{key}.inputs").items():
         listed = [targets] if isinstance(targets, str) else targets
         if not (isinstance(listed, list) and listed and all(isinstance(t, str) for t in listed)):
-            raise BuildError("must be an internal 'block.port' or a list of them",
-                             f"{key}.inputs.{exported}")
+            raise BuildError(
+                "must be an internal 'block.port' or a list of them", f"{key}.inputs.{exported}"
+            )
         inner.export_input(exported, *listed)
     for exported, target in _table(table, "outputs", f"{key}.outputs").items():
         if not isinstance(target, str):
@@ -256,8 +268,9 @@ def _parse_wire(wire: Any, key: str) -> tuple[str, str]:
 # --- writing a diagram back ------------------------------------------------------------------
 
 
-def diagram_to_spec(diagram: Diagram, Ts: float, t_end: float | None = None,
-                    log: list[str] | None = None) -> Spec:
+def diagram_to_spec(
+    diagram: Diagram, Ts: float, t_end: float | None = None, log: list[str] | None = None
+) -> Spec:
     """The spec that reads back into this diagram (subsystems become [subsystems.NAME])."""
     subsystems: dict[str, Any] = {}
     data: dict[str, Any] = _diagram_data(diagram, subsystems)
@@ -303,10 +316,13 @@ def _block_entry(name: str, block: Block) -> dict[str, Any]:
     except BuildError:
         registered = None
     if registered is not type(block):
-        raise BuildError(f"block type {type(block).__name__} is not registered by name, so a "
-                         "spec cannot refer to it; decorate it with @blocks.register", name)
+        raise BuildError(
+            f"block type {type(block).__name__} is not registered by name, so a "
+            "spec cannot refer to it; decorate it with @blocks.register",
+            name,
+        )
     values = block.spec_values()
     for param, value in values.items():
-        if isinstance(value, str) and value.startswith("<") or value is None:
+        if (isinstance(value, str) and value.startswith("<")) or value is None:
             raise BuildError(f"parameter {param!r} has no spec-file form ({value!r})", name)
     return {"type": block.type_name, **values}

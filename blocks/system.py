@@ -56,8 +56,14 @@ def versions() -> dict[str, str]:
 class System:
     """A validated, scheduled and compiled diagram at base sample time Ts; immutable."""
 
-    def __init__(self, diagram: Diagram, Ts: float, mode: str = "compiled",
-                 log: Sequence[str] | None = None, spec: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        diagram: Diagram,
+        Ts: float,
+        mode: str = "compiled",
+        log: Sequence[str] | None = None,
+        spec: dict[str, Any] | None = None,
+    ) -> None:
         started = time.perf_counter()
         self.Ts = _check_sample_time(Ts)
         if mode not in ("compiled", "python"):
@@ -105,22 +111,28 @@ class System:
             except LtvffError as exc:
                 raise exc.at(path) from None
             if x0.shape[0] != block.n_states():
-                raise BuildError(f"initial state has {x0.shape[0]} entries, the block "
-                                 f"declares {block.n_states()}", path)
+                raise BuildError(
+                    f"initial state has {x0.shape[0]} entries, the block "
+                    f"declares {block.n_states()}",
+                    path,
+                )
             slots = tuple(range(len(params), len(params) + len(arrays)))
             params += list(arrays.values())
-            layouts.append(BlockLayout(
-                path=path,
-                rate=block.rate,
-                param_names=tuple(arrays),
-                param_slots=slots,
-                inputs=tuple((p, *out_offset[flat.sources[(path, p)]])
-                             for p in block.input_widths()),
-                outputs=tuple((p, *out_offset[(path, p)]) for p in block.output_widths()),
-                state=(state_position, state_position + x0.shape[0]),
-                output_kernel=output_kernel,
-                update_kernel=update_kernel,
-            ))
+            layouts.append(
+                BlockLayout(
+                    path=path,
+                    rate=block.rate,
+                    param_names=tuple(arrays),
+                    param_slots=slots,
+                    inputs=tuple(
+                        (p, *out_offset[flat.sources[(path, p)]]) for p in block.input_widths()
+                    ),
+                    outputs=tuple((p, *out_offset[(path, p)]) for p in block.output_widths()),
+                    state=(state_position, state_position + x0.shape[0]),
+                    output_kernel=output_kernel,
+                    update_kernel=update_kernel,
+                )
+            )
             states.append(x0)
             state_position += x0.shape[0]
         x0_all = np.concatenate(states) if states else np.zeros(0)
@@ -150,7 +162,8 @@ class System:
             if not matches:
                 raise BuildError(
                     f"cannot log {name!r}: no such signal or block; signals: "
-                    + ", ".join(self.signals), "log"
+                    + ", ".join(self.signals),
+                    "log",
                 )
             chosen += [m for m in matches if m not in chosen]
         return chosen
@@ -177,9 +190,15 @@ class System:
         """A fresh simulation of this system at t = 0."""
         return Simulator(self, chunk)
 
-    def run(self, t_end: float | None = None, samples: int | None = None,
-            loggers: Iterable[Logger] = (), progress: bool | None = None,
-            keep: bool = True, chunk: int = DEFAULT_CHUNK) -> Results:
+    def run(
+        self,
+        t_end: float | None = None,
+        samples: int | None = None,
+        loggers: Iterable[Logger] = (),
+        progress: bool | None = None,
+        keep: bool = True,
+        chunk: int = DEFAULT_CHUNK,
+    ) -> Results:
         """Run from t = 0 for `samples` (or up to `t_end`) and return the results.
 
         keep=False hands chunks to the loggers only, for runs too long to hold in memory.
@@ -255,21 +274,38 @@ class Simulator:
     def _advance(self, samples: int, loggers: list[Logger]) -> None:
         Ts = self.system.Ts
         if samples == 0:  # still call once: compiles (or loads) the loop
-            self.system._run_chunk(self.k, 0, Ts, self._sig, self._state, self._params,
-                                   self._log_buffer, self._log_index)
+            self.system._run_chunk(
+                self.k,
+                0,
+                Ts,
+                self._sig,
+                self._state,
+                self._params,
+                self._log_buffer,
+                self._log_index,
+            )
         remaining = samples
         while remaining > 0:
             n = min(remaining, self.chunk)
             started = time.perf_counter()
             try:
-                status, i = self.system._run_chunk(self.k, n, Ts, self._sig, self._state,
-                                                   self._params, self._log_buffer,
-                                                   self._log_index)
+                status, i = self.system._run_chunk(
+                    self.k,
+                    n,
+                    Ts,
+                    self._sig,
+                    self._state,
+                    self._params,
+                    self._log_buffer,
+                    self._log_index,
+                )
             except ArithmeticError as exc:  # a kernel jitted without error_model="numpy"
                 self._failed = SimulationError(
                     f"a kernel raised {type(exc).__name__} ({exc}) in samples {self.k} to "
                     f"{self.k + n - 1}; decorate kernels with @blocks.kernel to get the exact "
-                    "sample and port", results=self.results())
+                    "sample and port",
+                    results=self.results(),
+                )
                 raise self._failed from None
             self.run_s += time.perf_counter() - started
             done = i + 1 if status == 2 else (i if status == 1 else n)
@@ -296,7 +332,7 @@ class Simulator:
         signals, column = {}, 0
         for name, s in zip(self.system.logged, self._log_slices, strict=True):
             width = s.stop - s.start
-            part = block[:, column:column + width]
+            part = block[:, column : column + width]
             signals[name] = part[:, 0] if width == 1 else part
             column += width
         return signals
@@ -350,15 +386,18 @@ class Simulator:
         except LtvffError as exc:
             raise exc.at(path) from None
         if (changed.input_widths(), changed.output_widths(), changed.n_states()) != (
-            block.input_widths(), block.output_widths(), block.n_states()
+            block.input_widths(),
+            block.output_widths(),
+            block.n_states(),
         ) or tuple(arrays) != layout.param_names:
-            raise BuildError("this change alters the block's structure: rebuild the diagram",
-                             name)
+            raise BuildError("this change alters the block's structure: rebuild the diagram", name)
         for slot, new in zip(layout.param_slots, arrays.values(), strict=True):
             old = self._params[slot]
             if new.shape != old.shape or new.dtype != old.dtype:
-                raise BuildError(f"this change alters the shape of kernel array {slot}: "
-                                 "rebuild the diagram", name)
+                raise BuildError(
+                    f"this change alters the shape of kernel array {slot}: rebuild the diagram",
+                    name,
+                )
             old[...] = new
 
     def results(self) -> Results:

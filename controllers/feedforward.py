@@ -257,8 +257,6 @@ def _refined_minimum(f: Trajectory, times: FloatArray) -> tuple[float, float]:
     values = f(times)
     i = int(np.argmin(values))
     lo, hi = times[max(i - 1, 0)], times[min(i + 1, times.size - 1)]
-    if hi <= lo:
-        return float(times[i]), float(values[i])
     refined = minimize_scalar(
         _scalar(f), bounds=(lo, hi), method="bounded", options={"xatol": _REFINE_XATOL}
     )
@@ -267,16 +265,13 @@ def _refined_minimum(f: Trajectory, times: FloatArray) -> tuple[float, float]:
     return float(times[i]), float(values[i])
 
 
-def _first_nonpositive(f: Trajectory, times: FloatArray, fallback: float) -> float:
-    """Earliest t where f(t) <= 0 on the grid, refined by brentq; fallback if no sample is."""
-    values = f(times)
-    bad = np.flatnonzero(values <= 0.0)
-    if bad.size == 0:
-        return fallback
-    i = int(bad[0])
+def _first_nonpositive(f: Trajectory, times: FloatArray, t_min: float) -> float:
+    """Earliest t where f(t) <= 0, given f(t_min) <= 0: first bad grid sample, refined by brentq."""
+    grid = np.union1d(times, [t_min])
+    i = int(np.flatnonzero(f(grid) <= 0.0)[0])
     if i == 0:
-        return float(times[0])
-    return float(brentq(_scalar(f), times[i - 1], times[i], xtol=_REFINE_XATOL))
+        return float(grid[0])
+    return float(brentq(_scalar(f), grid[i - 1], grid[i], xtol=_REFINE_XATOL))
 
 
 def _checked_times(times: ArrayLike) -> FloatArray:
@@ -330,9 +325,9 @@ def check_compliance_invertible(
         return sign * compliance(t)
 
     t_min, value = _refined_minimum(signed, grid)
-    if sign != 0.0 and value > 0.0:
+    if value > 0.0:
         return
-    t_bad = _first_nonpositive(signed, grid, t_min) if sign != 0.0 else float(grid[0])
+    t_bad = _first_nonpositive(signed, grid, t_min)
     raise ValueError(
         f"compliance inverse (eq. 6) singular: C(t) reaches zero at t = {t_bad:.6g} s "
         f"(r_p = {float(r_of_t(np.asarray(t_bad))):.6g} m), where 1/C is unbounded"

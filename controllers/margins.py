@@ -25,6 +25,7 @@ from plants.parameters import BeamParameters
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
+Loop = Callable[[FloatArray], ComplexArray]
 _XTOL = 1e-10  # rad/s, crossing frequencies
 
 
@@ -87,26 +88,22 @@ def _roots(f: Callable[[float], float], omega: FloatArray, values: FloatArray) -
     return np.array([brentq(f, omega[i], omega[i + 1], xtol=_XTOL) for i in crossings])
 
 
-def _gain_margin(
-    loop: Callable[[FloatArray], ComplexArray], omega: FloatArray
-) -> tuple[float, float]:
+def _gain_margin(loop: Loop, omega: FloatArray, values: ComplexArray) -> tuple[float, float]:
     """(margin, omega) at the -180 deg crossing with 1/|L| nearest 1 in log, or (inf, inf)."""
-    candidates = _roots(lambda w: float(loop(np.array([w]))[0].imag), omega, loop(omega).imag)
-    values = loop(candidates) if candidates.size else np.empty(0, complex)
-    negative = values.real < 0.0
+    candidates = _roots(lambda w: float(loop(np.array([w]))[0].imag), omega, values.imag)
+    at_candidates = loop(candidates) if candidates.size else np.empty(0, complex)
+    negative = at_candidates.real < 0.0
     if not negative.any():
         return math.inf, math.inf
-    margins = 1.0 / np.abs(values[negative])
+    margins = 1.0 / np.abs(at_candidates[negative])
     best = int(np.argmin(np.abs(np.log(margins))))
     return float(margins[best]), float(candidates[negative][best])
 
 
-def _phase_margin(
-    loop: Callable[[FloatArray], ComplexArray], omega: FloatArray
-) -> tuple[float, float]:
+def _phase_margin(loop: Loop, omega: FloatArray, values: ComplexArray) -> tuple[float, float]:
     """(degrees, omega) of the unit-gain crossing with the smallest |phase margin|."""
     crossings = _roots(
-        lambda w: math.log(abs(loop(np.array([w]))[0])), omega, np.log(np.abs(loop(omega)))
+        lambda w: math.log(abs(loop(np.array([w]))[0])), omega, np.log(np.abs(values))
     )
     if crossings.size == 0:
         return math.inf, math.inf
@@ -115,11 +112,9 @@ def _phase_margin(
     return float(margins[best]), float(crossings[best])
 
 
-def _modulus_margin(
-    loop: Callable[[FloatArray], ComplexArray], omega: FloatArray
-) -> tuple[float, float]:
+def _modulus_margin(loop: Loop, omega: FloatArray, values: ComplexArray) -> tuple[float, float]:
     """(min |1 + L|, omega) from the grid minimum refined between its neighbours."""
-    distance = np.abs(1.0 + loop(omega))
+    distance = np.abs(1.0 + values)
     i = int(np.argmin(distance))
     lo, hi = omega[max(i - 1, 0)], omega[min(i + 1, omega.size - 1)]
     refined = minimize_scalar(
@@ -152,10 +147,11 @@ def margins_at(
         """L at angular frequencies w."""
         return loop_response(plant, controller, w, Ts)
 
+    values = loop(omega)
     hz = 1.0 / (2.0 * math.pi)
-    gm, w_gm = _gain_margin(loop, omega)
-    pm, w_pm = _phase_margin(loop, omega)
-    mm, w_mm = _modulus_margin(loop, omega)
+    gm, w_gm = _gain_margin(loop, omega, values)
+    pm, w_pm = _phase_margin(loop, omega, values)
+    mm, w_mm = _modulus_margin(loop, omega, values)
     return LoopMargins(r_p, radius < 1.0, radius, gm, w_gm * hz, pm, w_pm * hz, mm, w_mm * hz)
 
 

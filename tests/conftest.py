@@ -7,4 +7,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-os.environ.setdefault("LTVFF_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".cache" / "ltvff"))
+os.environ.setdefault(
+    "LTVFF_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".cache" / "ltvff")
+)

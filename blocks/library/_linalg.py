@@ -1,4 +1,4 @@
-"""Allocation-free small matrix kernels shared by the library blocks (njit, inlined)."""
+"""Allocation-free small matrix kernels shared by the library blocks (njit)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numba
 import numpy as np
 
 
-@numba.njit(inline="always")
+@numba.njit
 def matvec(M: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
     """out = M v, without allocating."""
     for i in range(M.shape[0]):
@@ -16,7 +16,7 @@ def matvec(M: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
         out[i] = acc
 
 
-@numba.njit(inline="always")
+@numba.njit
 def matvec_add(M: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
     """out += M v, without allocating."""
     for i in range(M.shape[0]):

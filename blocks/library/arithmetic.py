@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from ..block import Block, kernel
@@ -129,8 +128,10 @@ class Saturation(Block):
             raise BuildError("must not exceed upper", "lower")
 
     def _limits(self) -> tuple[np.ndarray, np.ndarray]:
-        return tuple(np.broadcast_to(self.parameters[n].ravel(), (self.width,)).astype(np.float64)
-                     for n in ("lower", "upper"))  # type: ignore[return-value]
+        return tuple(
+            np.broadcast_to(self.parameters[n].ravel(), (self.width,)).astype(np.float64)
+            for n in ("lower", "upper")
+        )  # type: ignore[return-value]
 
     def input_widths(self) -> dict[str, int]:
         return {"u": self.width}

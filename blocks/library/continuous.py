@@ -58,9 +58,11 @@ class LTI(StateSpaceKernels):
             "system": self.system is not None,
         }
         if sum(given.values()) != 1:
-            raise BuildError("give exactly one of: A, B, C, D; num, den; system "
-                             f"(given: {', '.join(k for k, v in given.items() if v) or 'none'})",
-                             "system")
+            raise BuildError(
+                "give exactly one of: A, B, C, D; num, den; system "
+                f"(given: {', '.join(k for k, v in given.items() if v) or 'none'})",
+                "system",
+            )
         check_state_space(*self.continuous())
         self.initial_state()
 

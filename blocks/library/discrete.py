@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from ..block import Block, kernel
@@ -124,8 +123,10 @@ def check_state_space(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray
     if C.shape[1] != n:
         raise BuildError(f"must have {n} columns (A is {n}x{n}), got shape {C.shape}", "C")
     if D.shape != (C.shape[0], B.shape[1]):
-        raise BuildError(f"must have shape {(C.shape[0], B.shape[1])} (rows of C x columns "
-                         f"of B), got {D.shape}", "D")
+        raise BuildError(
+            f"must have shape {(C.shape[0], B.shape[1])} (rows of C x columns of B), got {D.shape}",
+            "D",
+        )
 
 
 class StateSpaceKernels(Block):
@@ -176,8 +177,9 @@ class StateSpaceKernels(Block):
         x[:] = p.work
 
 
-def as_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray) -> tuple[
-        np.ndarray, ...]:
+def as_matrices(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray
+) -> tuple[np.ndarray, ...]:
     """Parameters as 2-D matrices: scalars 1x1, a vector B a column, a vector C a row; D = 0
     (a scalar zero) stands for the zero matrix of the right shape."""
     A = np.atleast_2d(A).astype(np.float64)

@@ -27,16 +27,17 @@ class _VectorSource(Block):
                 raise BuildError("must be a scalar or a non-empty vector", name)
         widths = {s for s in sizes.values() if s != 1}
         if len(widths) > 1:
-            raise BuildError(f"vector parameters must have one length, got {sizes}",
-                             self.shaped[0])
+            raise BuildError(f"vector parameters must have one length, got {sizes}", self.shaped[0])
 
     def output_widths(self) -> dict[str, int]:
         return {"y": max(self.parameters[name].size for name in self.shaped)}
 
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
         width = self.output_widths()["y"]
-        return {name: np.broadcast_to(self.parameters[name].ravel(), (width,)).astype(np.float64)
-                for name in self.shaped}
+        return {
+            name: np.broadcast_to(self.parameters[name].ravel(), (width,)).astype(np.float64)
+            for name in self.shaped
+        }
 
 
 @register
@@ -63,8 +64,10 @@ class Step(_VectorSource):
     shaped = ("initial", "final")
 
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
-        return {"step_time": np.atleast_1d(self.parameters["step_time"]).astype(float),
-                **super().kernel_params(dt)}
+        return {
+            "step_time": np.atleast_1d(self.parameters["step_time"]).astype(float),
+            **super().kernel_params(dt),
+        }
 
     @kernel
     def output(t, p, x, u, y):
@@ -85,8 +88,10 @@ class Ramp(_VectorSource):
     shaped = ("slope", "initial")
 
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
-        return {"start_time": np.atleast_1d(self.parameters["start_time"]).astype(float),
-                **super().kernel_params(dt)}
+        return {
+            "start_time": np.atleast_1d(self.parameters["start_time"]).astype(float),
+            **super().kernel_params(dt),
+        }
 
     @kernel
     def output(t, p, x, u, y):
@@ -128,11 +133,15 @@ class Table(Block):
     def check(self) -> None:
         values, times = self.values, self.times
         if values.ndim not in (1, 2) or values.shape[0] == 0:
-            raise BuildError(f"must be a non-empty vector or matrix, got shape {values.shape}",
-                             "values")
+            raise BuildError(
+                f"must be a non-empty vector or matrix, got shape {values.shape}", "values"
+            )
         if times.ndim != 1 or times.size not in (0, values.shape[0]):
-            raise BuildError(f"must be empty or have one entry per row of values "
-                             f"({values.shape[0]}), got shape {times.shape}", "times")
+            raise BuildError(
+                f"must be empty or have one entry per row of values "
+                f"({values.shape[0]}), got shape {times.shape}",
+                "times",
+            )
         if times.size and np.any(np.diff(times) <= 0):
             raise BuildError("must be strictly increasing", "times")
 
@@ -142,14 +151,18 @@ class Table(Block):
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
         rows = self.values.reshape(self.values.shape[0], -1).astype(np.float64)
         mode = 2.0 if self.times.size == 0 else (1.0 if self.interpolation == "linear" else 0.0)
-        return {"rows": rows, "times": self.times.astype(np.float64), "mode": np.array([mode]),
-                "dt": np.array([dt])}
+        return {
+            "rows": rows,
+            "times": self.times.astype(np.float64),
+            "mode": np.array([mode]),
+            "dt": np.array([dt]),
+        }
 
     @kernel
     def output(t, p, x, u, y):
         rows, times, n = p.rows, p.times, p.rows.shape[0]
         if p.mode[0] == 2.0:
-            y.y[:] = rows[min(int(round(t / p.dt[0])), n - 1)]
+            y.y[:] = rows[min(int(np.rint(t / p.dt[0])), n - 1)]
             return
         j = np.searchsorted(times, t, side="right") - 1
         if j < 0:
@@ -181,8 +194,7 @@ class Function(Block):
 
     type_name = "function"
     function = Param(doc="njit function of time (or 'module:function')", kind="function")
-    width = Param(1, "length of the returned vector (1 for a float)", kind="integer",
-                  minimum=1)
+    width = Param(1, "length of the returned vector (1 for a float)", kind="integer", minimum=1)
     feedthrough = {"y": ()}
 
     def check(self) -> None:

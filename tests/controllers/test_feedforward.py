@@ -197,27 +197,28 @@ def test_printed_k1_does_not_recover_the_reference() -> None:
     assert error > 0.1 * flexible
 
 
-def _exact_samples(law: int, t_samples: np.ndarray) -> np.ndarray:
-    """u_ff at the sample times from the inverse ODE solved by solve_ivp at rtol 1e-12."""
-    inv = inverse(law)
+@cache
+def exact_resonant_samples() -> tuple[np.ndarray, np.ndarray, float]:
+    """Sample times t_k + Ts/2, u_ff there from solve_ivp at rtol 1e-12, and max |u - m a_d|."""
+    inv = inverse(RESONANT)
+    t = TS / 2 + np.arange(round(WINDOW / TS)) * TS
     sol = solve_ivp(
         lambda t, x: ltv_derivative(inv, t, x[0], x[1]),
-        (0.0, t_samples[-1]),
+        (0.0, t[-1]),
         [0.0, 0.0],
         method="DOP853",
         rtol=1e-12,
         atol=1e-16,
-        t_eval=t_samples,
+        t_eval=t,
     )
-    return np.array([ltv_output(inv, t, x.copy()) for t, x in zip(t_samples, sol.y.T, strict=True)])
+    exact = np.array([ltv_output(inv, tk, x.copy()) for tk, x in zip(t, sol.y.T, strict=True)])
+    return t, exact, float(np.abs(exact - M * reference(t)[2]).max())
 
 
 @pytest.mark.parametrize(("substeps", "low", "high"), [(4, 0.0, 1e-5), (1, 3e-4, 3e-3)])
 def test_rk4_accuracy_relative_to_the_flexible_part(substeps: int, low: float, high: float) -> None:
     """Resonant law, Ts = 1e-4, samples at t_k + Ts/2: about 1e-3 at 1 substep, < 1e-5 at 4."""
-    t = TS / 2 + np.arange(round(WINDOW / TS)) * TS
-    exact = _exact_samples(RESONANT, t)
-    flexible = np.abs(exact - M * reference(t)[2]).max()
+    t, exact, flexible = exact_resonant_samples()
     u = ltv_feedforward_samples(inverse(RESONANT), t[0], TS, t.size, substeps)
     assert low <= np.abs(u - exact).max() / flexible < high
 
@@ -229,7 +230,7 @@ def test_default_resonant_design_is_feasible() -> None:
     check_compliance_invertible(MODEL, times)
 
 
-def _numbers(message: str, label: str) -> float:
+def _number(message: str, label: str) -> float:
     """The number after `label = ` in an error message."""
     match = re.search(re.escape(label) + r" = ([-+0-9.e]+)", message)
     assert match, f"{label!r} missing from {message!r}"
@@ -255,9 +256,9 @@ def test_infeasible_omega_s_names_time_position_and_bound() -> None:
     with pytest.raises(ValueError, match="infeasible") as error:
         check_feasibility(MODEL, M, OMEGA_1, times, far_poi)
     message = str(error.value)
-    assert _numbers(message, "from t") == pytest.approx(_time_at(r_bad, FAR_R0), rel=1e-5)
-    assert _numbers(message, "r_p") == pytest.approx(r_bad, rel=1e-5)
-    assert _numbers(message, "admissible omega_s") == pytest.approx(bound, rel=1e-5)
+    assert _number(message, "from t") == pytest.approx(_time_at(r_bad, FAR_R0), rel=1e-5)
+    assert _number(message, "r_p") == pytest.approx(r_bad, rel=1e-5)
+    assert _number(message, "admissible omega_s") == pytest.approx(bound, rel=1e-5)
     check_feasibility(MODEL, M, 0.999 * bound, times, far_poi)
 
 
@@ -269,7 +270,7 @@ def test_feasibility_refines_between_samples() -> None:
     omega_s = (bound + sampled_bound) / 2.0
     with pytest.raises(ValueError, match="infeasible") as error:
         check_feasibility(MODEL, M, omega_s, times, far_poi)
-    assert _numbers(str(error.value), "admissible omega_s") == pytest.approx(bound, rel=1e-6)
+    assert _number(str(error.value), "admissible omega_s") == pytest.approx(bound, rel=1e-6)
 
 
 def test_compliance_inverse_singularity_names_time_and_position() -> None:
@@ -278,8 +279,8 @@ def test_compliance_inverse_singularity_names_time_and_position() -> None:
     with pytest.raises(ValueError, match="singular") as error:
         check_compliance_invertible(MODEL, np.linspace(0.0, PERIOD, 2001), far_poi)
     message = str(error.value)
-    assert _numbers(message, "t") == pytest.approx(_time_at(r_zero, FAR_R0), rel=1e-5)
-    assert _numbers(message, "r_p") == pytest.approx(r_zero, rel=1e-5)
+    assert _number(message, "t") == pytest.approx(_time_at(r_zero, FAR_R0), rel=1e-5)
+    assert _number(message, "r_p") == pytest.approx(r_zero, rel=1e-5)
 
 
 def test_nominal_compliance_is_the_time_mean_over_a_period() -> None:

@@ -24,18 +24,25 @@ def expect(message_parts: list[str], build, key: str | None = None) -> BuildErro
 
 
 def test_unknown_block_type_lists_the_known_ones():
-    expect(["unknown block type 'gian'", "gain", "sum"], lambda: Diagram().add("g", "gian"),
-           key="g.type")
+    expect(
+        ["unknown block type 'gian'", "gain", "sum"],
+        lambda: Diagram().add("g", "gian"),
+        key="g.type",
+    )
 
 
 def test_unknown_parameter_lists_the_valid_ones():
-    expect(["unknown parameter 'gian'", "valid: gain, width, rate"],
-           lambda: Diagram().add("g", "gain", gian=2.0), key="g.gian")
+    expect(
+        ["unknown parameter 'gian'", "valid: gain, width, rate"],
+        lambda: Diagram().add("g", "gain", gian=2.0),
+        key="g.gian",
+    )
 
 
 def test_missing_parameter():
-    expect(["missing parameter 'A'"], lambda: Diagram().add("ss", "state_space", B=1, C=1),
-           key="ss.A")
+    expect(
+        ["missing parameter 'A'"], lambda: Diagram().add("ss", "state_space", B=1, C=1), key="ss.A"
+    )
 
 
 @pytest.mark.parametrize(
@@ -53,14 +60,20 @@ def test_parameter_of_wrong_shape_or_not_finite(params, words, key):
 
 
 def test_state_space_shape_mismatch_names_the_matrix():
-    expect(["must have 2 rows"], lambda: Diagram().add(
-        "ss", "state_space", A=np.eye(2), B=[[1.0]], C=[[1.0, 0.0]]), key="ss.B")
+    expect(
+        ["must have 2 rows"],
+        lambda: Diagram().add("ss", "state_space", A=np.eye(2), B=[[1.0]], C=[[1.0, 0.0]]),
+        key="ss.B",
+    )
 
 
 @pytest.mark.parametrize("rate", [0, -1, 1.5, "2", True])
 def test_rate_must_be_a_positive_integer(rate):
-    expect(["rate must be a positive integer"], lambda: Diagram().add("g", "gain", rate=rate),
-           key="g.rate")
+    expect(
+        ["rate must be a positive integer"],
+        lambda: Diagram().add("g", "gain", rate=rate),
+        key="g.rate",
+    )
 
 
 @pytest.mark.parametrize("Ts_bad", [0.0, -1e-3, float("nan"), float("inf"), "1e-3"])
@@ -82,8 +95,9 @@ def test_unknown_port_names_the_valid_ones():
     d = two_gains()
     d.connect("src.y", "g.in")
     d.connect("g.y", "h.u")
-    expect(["wire src.y -> g.in", "no input port 'in'", "inputs: u"], lambda: d.build(Ts),
-           key="g.in")
+    expect(
+        ["wire src.y -> g.in", "no input port 'in'", "inputs: u"], lambda: d.build(Ts), key="g.in"
+    )
     d = two_gains()
     d.connect("src.out", "g.u")
     expect(["no output port 'out'", "outputs: y"], lambda: d.build(Ts), key="src.out")
@@ -106,8 +120,9 @@ def test_input_connected_twice():
     d.connect("src.y", "g.u")
     d.connect("src.y", "h.u")
     d.connect("g.y", "h.u")
-    expect(["input h.u is connected twice", "from src.y and from g.y"], lambda: d.build(Ts),
-           key="h.u")
+    expect(
+        ["input h.u is connected twice", "from src.y and from g.y"], lambda: d.build(Ts), key="h.u"
+    )
 
 
 def test_width_mismatch():
@@ -115,8 +130,11 @@ def test_width_mismatch():
     d.add("src", "constant", value=[1.0, 2.0])
     d.add("g", "gain", gain=[[1.0, 2.0, 3.0]])
     d.connect("src.y", "g.u")
-    expect(["width mismatch on wire src.y -> g.u", "width 2", "expects 3"], lambda: d.build(Ts),
-           key="g.u")
+    expect(
+        ["width mismatch on wire src.y -> g.u", "width 2", "expects 3"],
+        lambda: d.build(Ts),
+        key="g.u",
+    )
 
 
 def test_algebraic_loop_reported_as_cycle_of_ports():
@@ -133,8 +151,9 @@ def test_algebraic_loop_reported_as_cycle_of_ports():
     assert cycle[0] == cycle[-1]
     assert set(cycle) == {"s.y", "g.u", "g.y", "s.u2"}
     # consecutive ports follow the signal: an output feeds the input that follows it
-    assert all(a.split(".")[0] == b.split(".")[0] for a, b in zip(cycle[1::2], cycle[2::2],
-                                                                   strict=False))
+    assert all(
+        a.split(".")[0] == b.split(".")[0] for a, b in zip(cycle[1::2], cycle[2::2], strict=False)
+    )
 
 
 class SplitFeedthrough(Block):

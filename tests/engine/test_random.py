@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import copy
 
 import numpy as np
@@ -19,10 +20,14 @@ SAMPLES = 40
 def random_diagrams(draw) -> Diagram:
     """A source and 2-6 gains, sums, delays and state-space blocks, with feedback via delays."""
     d = Diagram("random")
-    d.add("src", "table", values=draw(st.lists(st.floats(-10, 10), min_size=SAMPLES,
-                                                max_size=SAMPLES)))
-    kinds = draw(st.lists(st.sampled_from(["gain", "sum", "delay", "state_space"]),
-                          min_size=2, max_size=6))
+    d.add(
+        "src",
+        "table",
+        values=draw(st.lists(st.floats(-10, 10), min_size=SAMPLES, max_size=SAMPLES)),
+    )
+    kinds = draw(
+        st.lists(st.sampled_from(["gain", "sum", "delay", "state_space"]), min_size=2, max_size=6)
+    )
     names = ["src"]
     inputs: list[tuple[int, str]] = []
     for i, kind in enumerate(kinds):
@@ -88,8 +93,12 @@ samples = 2
 ).data
 
 junk = st.one_of(
-    st.none(), st.booleans(), st.integers(-3, 3), st.floats(allow_nan=True, allow_infinity=True),
-    st.text(max_size=8), st.lists(st.floats(-5, 5), max_size=3),
+    st.none(),
+    st.booleans(),
+    st.integers(-3, 3),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=8),
+    st.lists(st.floats(-5, 5), max_size=3),
     st.lists(st.lists(st.integers(-2, 2), max_size=3), max_size=3),
     st.dictionaries(st.text(max_size=4), st.integers(), max_size=2),
 )
@@ -130,16 +139,12 @@ def malformed_specs(draw) -> dict:
 @settings(max_examples=300, deadline=None)
 @given(malformed_specs())
 def test_malformed_specs_end_in_the_projects_error(data):
-    try:
+    with contextlib.suppress(LtvffError):
         Spec(data).build(mode="python")
-    except LtvffError:
-        pass
 
 
 @settings(max_examples=100, deadline=None)
 @given(st.text(max_size=60))
 def test_arbitrary_text_is_a_spec_error_or_a_spec(text):
-    try:
+    with contextlib.suppress(LtvffError):
         parse_spec(text).build(mode="python")
-    except LtvffError:
-        pass

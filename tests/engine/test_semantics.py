@@ -172,8 +172,7 @@ def test_sources_evaluate_their_formulas():
     np.testing.assert_allclose(
         results["w.y"], 1 + 2 * np.sin(2 * np.pi * 5 * t + 0.3), rtol=1e-13, atol=1e-14
     )
-    np.testing.assert_allclose(results["tab.y"], np.interp(t, [0, 0.1, 0.2], [0, 1, 3]),
-                               atol=1e-13)
+    np.testing.assert_allclose(results["tab.y"], np.interp(t, [0, 0.1, 0.2], [0, 1, 3]), atol=1e-13)
     np.testing.assert_array_equal(results["hold.y"], np.select([t >= 0.2, t >= 0.1], [3.0, 1.0]))
 
 

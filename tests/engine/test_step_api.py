@@ -93,7 +93,7 @@ def test_results_round_trip_through_npz(loop_system, tmp_path):
 def test_log_selects_signals():
     results = closed_loop(1.0).build(Ts, log=["plant.y", "err"]).run(samples=3)
     assert list(results) == ["plant.y", "err.y"]
-    with pytest.raises(BuildError, match="cannot log 'plnt.y'"):
+    with pytest.raises(BuildError, match=r"cannot log 'plnt\.y'"):
         closed_loop(1.0).build(Ts, log=["plnt.y"])
 
 

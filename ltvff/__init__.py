@@ -1,0 +1,1 @@
+"""ltvff, the application: command line, scenarios, metrics, figures and recordings."""

@@ -1,0 +1,156 @@
+"""The `ltvff` command: run, check and list diagrams. Errors print one line, no traceback."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from importlib import resources
+from pathlib import Path
+
+from blocks import Block, LtvffError, SimulationError, Spec, block_types, load_spec
+
+DEFAULT_SCENARIO = "stage_demo.toml"
+
+EXIT_OK, EXIT_USAGE, EXIT_BAD_INPUT, EXIT_NUMERICAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+
+def packaged_scenario(name: str = DEFAULT_SCENARIO) -> Path:
+    """Path of a scenario spec shipped inside the installed package."""
+    return Path(str(resources.files("ltvff") / "scenarios" / name))
+
+
+def _spec(path: str | None, assignments: Sequence[str]) -> Spec:
+    spec = load_spec(path or packaged_scenario())
+    return spec.with_overrides(assignments)
+
+
+def command_run(args: argparse.Namespace) -> int:
+    """Build and run one diagram; write results.npz into the output folder."""
+    spec = _spec(args.spec, args.set)
+    sim = spec.sim()
+    out = Path(args.out or Path("out") / spec.name)
+    system = spec.build(mode="python" if args.python else "compiled")
+    print(
+        f"{spec.name}: {len(system.blocks)} blocks, Ts = {system.Ts:g} s, "
+        f"built in {system.build_s:.2f} s, compiled in {system.compile_s:.2f} s"
+    )
+    try:
+        results = system.run(t_end=sim.get("t_end", system.Ts), progress=None)
+    except SimulationError as exc:
+        if exc.results is not None:
+            path = exc.results.save(out / "results.npz")
+            print(
+                f"partial results ({exc.results.samples} samples) written to {path}",
+                file=sys.stderr,
+            )
+        raise
+    path = results.save(out / "results.npz")
+    timing = results.metadata["timing"]
+    per_sample = timing["run_s"] / max(results.samples, 1) * 1e9
+    print(
+        f"{results.samples} samples in {timing['run_s']:.3f} s ({per_sample:.0f} ns/sample); "
+        f"results in {path}"
+    )
+    return EXIT_OK
+
+
+def command_check(args: argparse.Namespace) -> int:
+    """Validate a spec (building it without compiling) and say what it contains."""
+    spec = _spec(args.spec, args.set)
+    spec.sim()
+    system = spec.build(mode="python")
+    print(
+        f"{args.spec}: ok, {len(system.blocks)} blocks, {len(system.signals)} signals, "
+        f"Ts = {system.Ts:g} s"
+    )
+    return EXIT_OK
+
+
+def _describe_ports(cls: type[Block]) -> str:
+    try:
+        block = cls()
+    except LtvffError:
+        return "    ports: depend on the parameters"
+    ins = ", ".join(f"{p}[{w}]" for p, w in block.input_widths().items()) or "none"
+    outs = ", ".join(f"{p}[{w}]" for p, w in block.output_widths().items()) or "none"
+    return f"    inputs: {ins}; outputs: {outs} (with default parameters)"
+
+
+def command_blocks(args: argparse.Namespace) -> int:
+    """List the registered block types with parameters, defaults and ports."""
+    types = block_types()
+    chosen = args.names or list(types)
+    for name in chosen:
+        if name not in types:
+            raise LtvffError(f"unknown block type {name!r}; known: {', '.join(types)}")
+        cls = types[name]
+        summary = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+        print(f"{name}: {summary}")
+        for param_name, param in cls.declared_params().items():
+            print(f"    {param_name}: {param.describe()}")
+        print("    rate: integer >= 1, default 1: multiple of the base sample time")
+        print(_describe_ports(cls))
+    return EXIT_OK
+
+
+def parser() -> argparse.ArgumentParser:
+    """The argument parser of `ltvff`."""
+    top = argparse.ArgumentParser(
+        prog="ltvff", description="Discrete-time block diagrams for flexible motion systems."
+    )
+    commands = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def with_spec(sub: argparse.ArgumentParser, optional: bool) -> None:
+        sub.add_argument(
+            "spec",
+            nargs="?" if optional else None,
+            metavar="SPEC",
+            help="TOML spec file" + (" (default: the shipped scenario)" if optional else ""),
+        )
+        sub.add_argument(
+            "--set",
+            action="append",
+            default=[],
+            metavar="KEY=VALUE",
+            help="override a spec value by dotted key, e.g. sim.t_end=2",
+        )
+
+    run = commands.add_parser("run", help="run one diagram and write its results")
+    with_spec(run, optional=True)
+    run.add_argument("--out", metavar="DIR", help="output folder (default out/<scenario>)")
+    run.add_argument(
+        "--python",
+        action="store_true",
+        help="run the kernels uncompiled (debugging; same results, slower)",
+    )
+    run.set_defaults(handler=command_run)
+
+    check = commands.add_parser("check", help="validate a spec without running it")
+    with_spec(check, optional=False)
+    check.set_defaults(handler=command_check)
+
+    listing = commands.add_parser("blocks", help="list block types, parameters and ports")
+    listing.add_argument("names", nargs="*", metavar="TYPE", help="only these types")
+    listing.set_defaults(handler=command_blocks)
+    return top
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit code."""
+    args = parser().parse_args(argv)
+    try:
+        return args.handler(args)
+    except SimulationError as exc:
+        print(f"ltvff: run stopped: {exc}", file=sys.stderr)
+        return EXIT_NUMERICAL
+    except LtvffError as exc:
+        print(f"ltvff: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("ltvff: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())
