@@ -16,13 +16,16 @@ import inspect
 import keyword
 from collections.abc import Callable, Mapping
 from types import MappingProxyType
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numba
 import numpy as np
 
 from .errors import BuildError
 from .params import Param, kernel_array, to_plain
+
+if TYPE_CHECKING:
+    from .schedule import Wiring
 
 
 def _check_port_names(owner: str, ports: Mapping[str, int]) -> None:
@@ -90,6 +93,10 @@ class Block:
 
     def check(self) -> None:
         """Cross-parameter validation; raise BuildError(message, parameter) on bad values."""
+
+    def check_wiring(self, wiring: Wiring) -> None:
+        """Build-time check against the rest of the diagram (e.g. the trajectory that drives an
+        input, via wiring.source(port)); raise BuildError, or warn. Default: nothing."""
 
     def input_widths(self) -> dict[str, int]:
         """Input ports and their widths."""

@@ -127,12 +127,21 @@ class Diagram:
         """Record these signals ('block.port', or 'block' for all its outputs) in the results."""
         self.logged = [*(self.logged or []), *signals]
 
-    def build(self, Ts: float, mode: str = "compiled", log: Iterable[str] | None = None) -> System:
-        """Validate, schedule and compile; `mode` 'python' runs the same kernels uncompiled."""
+    def build(
+        self,
+        Ts: float,
+        mode: str = "compiled",
+        log: Iterable[str] | None = None,
+        t_end: float | None = None,
+    ) -> System:
+        """Validate, schedule and compile; `mode` 'python' runs the same kernels uncompiled.
+
+        `t_end`, when known, lets blocks check their inputs over the whole run (feasibility).
+        """
         from .system import System
 
         chosen = self.logged if log is None else list(log)
-        return System(self, Ts, mode=mode, log=chosen)
+        return System(self, Ts, mode=mode, log=chosen, t_end=t_end)
 
     def to_spec(self, Ts: float, t_end: float | None = None) -> Spec:
         """The spec that reads back into this diagram (see blocks.spec)."""

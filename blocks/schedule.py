@@ -117,6 +117,26 @@ class _Flattener:
         self.wired_from[leaf_input] = written
 
 
+@dataclass(frozen=True)
+class Wiring:
+    """What a block may look at when the diagram is built: who drives its inputs, the run."""
+
+    flat: FlatDiagram
+    path: str
+    Ts: float
+    t_end: float | None
+
+    def source(self, port: str) -> tuple[Block, str]:
+        """The leaf block and output port that drive input `port` of this block."""
+        path, out = self.flat.sources[(self.path, port)]
+        return self.flat.blocks[path], out
+
+    @property
+    def blocks(self) -> dict[str, Block]:
+        """Every leaf block of the diagram by dotted path."""
+        return self.flat.blocks
+
+
 def flatten(diagram: Diagram) -> FlatDiagram:
     """The leaf blocks and leaf-to-leaf wiring of a (nested) diagram, checked port by port."""
     flattener = _Flattener()

@@ -98,7 +98,14 @@ class Spec:
         sim = self.sim()
         diagram = self.diagram()
         try:
-            return System(diagram, sim["Ts"], mode=mode, log=sim.get("log"), spec=self.data)
+            return System(
+                diagram,
+                sim["Ts"],
+                mode=mode,
+                log=sim.get("log"),
+                spec=self.data,
+                t_end=sim.get("t_end"),
+            )
         except LtvffError as exc:
             if exc.key in ("Ts", "log"):
                 raise exc.at("sim") from None

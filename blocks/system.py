@@ -29,7 +29,7 @@ from .diagram import Diagram
 from .errors import BuildError, LtvffError, SimulationError
 from .progress import Logger, default_progress
 from .results import Results
-from .schedule import FlatDiagram, flatten, output_calls
+from .schedule import FlatDiagram, Wiring, flatten, output_calls
 
 DEFAULT_CHUNK = 4096
 
@@ -53,6 +53,16 @@ def versions() -> dict[str, str]:
     return found
 
 
+def _spec_of(diagram: Diagram, Ts: float, log: Sequence[str] | None) -> dict[str, Any] | None:
+    """The spec of a Python-built diagram for the results' metadata, when it has one."""
+    from .spec import diagram_to_spec
+
+    try:
+        return diagram_to_spec(diagram, Ts, log=list(log) if log is not None else None).data
+    except LtvffError:
+        return None  # e.g. an unregistered block type: the metadata says so by None
+
+
 class System:
     """A validated, scheduled and compiled diagram at base sample time Ts; immutable."""
 
@@ -63,6 +73,7 @@ class System:
         mode: str = "compiled",
         log: Sequence[str] | None = None,
         spec: dict[str, Any] | None = None,
+        t_end: float | None = None,
     ) -> None:
         started = time.perf_counter()
         self.Ts = _check_sample_time(Ts)
@@ -70,9 +81,14 @@ class System:
             raise BuildError(f"mode must be 'compiled' or 'python', got {mode!r}", "mode")
         self.mode = mode
         self.name = diagram.name
-        self.spec = spec
+        self.spec = spec if spec is not None else _spec_of(diagram, Ts, log)
         flat = flatten(diagram)
         calls = output_calls(flat)
+        for path, block in flat.blocks.items():
+            try:
+                block.check_wiring(Wiring(flat, path, self.Ts, t_end))
+            except LtvffError as exc:
+                raise exc.at(path) from None
         self._flat = flat
         self.blocks: Mapping[str, Block] = MappingProxyType(dict(flat.blocks))
         self._layouts, self._params, self._x0 = self._lay_out(flat)

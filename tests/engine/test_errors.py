@@ -284,3 +284,29 @@ def test_spec_errors_name_the_spec_key(text, key):
     with pytest.raises(BuildError) as info:
         parse_spec(text).build(mode="python")
     assert info.value.key == key, str(info.value)
+
+
+class NeedsRamp(Block):
+    """A sink that insists on being driven by a ramp of slope <= 1 over the run."""
+
+    type_name = ""
+    inputs = {"u": 1}
+
+    def check_wiring(self, wiring):
+        source, port = wiring.source("u")
+        if source.type_name != "ramp" or float(source.slope) * (wiring.t_end or 0) > 1:
+            raise BuildError(f"must be driven by a slow ramp, got {source.type_name}.{port}", "u")
+
+    @staticmethod
+    @numba.njit
+    def output(t, p, x, u, y):
+        pass
+
+
+def test_blocks_check_their_wiring_at_build():
+    d = Diagram()
+    d.add("r", "ramp", slope=2.0)
+    d.add("sink", NeedsRamp())
+    d.connect("r.y", "sink.u")
+    d.build(Ts, mode="python", t_end=0.4)
+    expect(["must be driven by a slow ramp"], lambda: d.build(Ts, t_end=1.0), key="sink.u")
