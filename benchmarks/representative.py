@@ -24,7 +24,7 @@ import numba
 import numpy as np
 import scipy.linalg
 
-from blocks import Block, BuildError, Diagram, Param, System
+from blocks import Block, BuildError, Diagram, Param, System, kernel
 
 TS = 1e-4  # base sample time [s]: 10 kHz
 LOGGED = ("error.y", "actuator.y", "plant.y")  # the error, the control force, the plant output
@@ -102,17 +102,12 @@ def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
 def _plant_output_kernel(row_function: Callable[[float, np.ndarray], None]) -> Any:
     """The output kernel y = c(t) . x, calling the user's `row_function` (one per function)."""
 
-    @numba.njit
+    @numba.njit(error_model="numpy")  # what @blocks.kernel does, for a closure
     def output(t, p, x, u, y):
         row_function(t, p.row)
         y.y[0] = dot(p.row, x)
 
     return output
-
-
-@numba.njit
-def _plant_update(t, p, x, u):
-    step_state(p.Ad, p.Bd, x, u.u[0], p.work)
 
 
 class TimeVaryingOutputPlant(Block):
@@ -143,8 +138,12 @@ class TimeVaryingOutputPlant(Block):
         n = self.n_states()
         return {"Ad": Ad, "Bd": Bd[:, 0].copy(), "row": np.zeros(n), "work": np.zeros(n)}
 
+    @kernel
+    def update(t, p, x, u):
+        step_state(p.Ad, p.Bd, x, u.u[0], p.work)
+
     def kernels(self) -> tuple[Any, Any]:
-        return _plant_output_kernel(self.row_function), _plant_update
+        return _plant_output_kernel(self.row_function), self.update
 
 
 # --- the design ----------------------------------------------------------------------------

@@ -134,6 +134,11 @@ class Block:
             if self.declared_params()[name].kind in ("number", "integer", "bool")
         }
 
+    def wired_kernel_params(self, dt: float, wiring: Wiring) -> dict[str, np.ndarray]:
+        """kernel_params of a block whose arrays depend on what drives it (e.g. a feedforward
+        that integrates the analytic reference of its driving setpoint); default kernel_params."""
+        return self.kernel_params(dt)
+
     def kernels(self) -> tuple[Callable[..., None], Callable[..., None] | None]:
         """The output and update kernels as numba dispatchers (update None when stateless)."""
         output = _static(type(self), "output")

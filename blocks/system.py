@@ -84,12 +84,13 @@ class System:
         self.spec = spec if spec is not None else _spec_of(diagram, Ts, log)
         flat = flatten(diagram)
         calls = output_calls(flat)
+        self._flat = flat
+        self.t_end = t_end
         for path, block in flat.blocks.items():
             try:
-                block.check_wiring(Wiring(flat, path, self.Ts, t_end))
+                block.check_wiring(self.wiring(path))
             except LtvffError as exc:
                 raise exc.at(path) from None
-        self._flat = flat
         self.blocks: Mapping[str, Block] = MappingProxyType(dict(flat.blocks))
         self._layouts, self._params, self._x0 = self._lay_out(flat)
         self.signals: Mapping[str, slice] = MappingProxyType(self._signal_slices())
@@ -108,6 +109,10 @@ class System:
         self.simulator().advance(0)  # compile now (or load from cache), not in the first run
         self.compile_s = time.perf_counter() - compiling
 
+    def wiring(self, path: str) -> Wiring:
+        """What block `path` may look at in this diagram (its drivers, Ts, t_end)."""
+        return Wiring(self._flat, path, self.Ts, self.t_end)
+
     # --- layout -----------------------------------------------------------------------------
 
     def _lay_out(self, flat: FlatDiagram) -> tuple[list[BlockLayout], list[np.ndarray], np.ndarray]:
@@ -121,7 +126,7 @@ class System:
         state_position = 0
         for path, block in flat.blocks.items():
             try:
-                arrays = block.kernel_params(block.rate * self.Ts)
+                arrays = block.wired_kernel_params(block.rate * self.Ts, self.wiring(path))
                 output_kernel, update_kernel = block.kernels()
                 x0 = np.asarray(block.initial_state(), dtype=np.float64).ravel()
             except LtvffError as exc:
@@ -398,7 +403,9 @@ class Simulator:
         block = self.system.blocks[path]
         try:
             changed = block.with_values(**{param: value})
-            arrays = changed.kernel_params(changed.rate * self.system.Ts)
+            arrays = changed.wired_kernel_params(
+                changed.rate * self.system.Ts, self.system.wiring(path)
+            )
         except LtvffError as exc:
             raise exc.at(path) from None
         if (changed.input_widths(), changed.output_widths(), changed.n_states()) != (
