@@ -8,6 +8,7 @@ inputs are ready (kernels are pure, so a repeated call gives the same values).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 from .block import Block
@@ -28,6 +29,24 @@ class FlatDiagram:
 
 def _describe(block: Block) -> str:
     return f"({block.type_name or type(block).__name__})"
+
+
+def _require(
+    port: str,
+    ports: Mapping[str, object],
+    kind: str,
+    path: str,
+    where: str,
+    block: Block | None = None,
+) -> None:
+    """Raise a BuildError naming the port and the valid ones unless `port` is in `ports`."""
+    if port in ports:
+        return
+    owner = f"subsystem {path} exports" if block is None else f"block {path} {_describe(block)} has"
+    raise BuildError(
+        f"{where}: {owner} no {kind} port {port!r}; {kind}s: {', '.join(ports) or 'none'}",
+        f"{path}.{port}",
+    )
 
 
 class _Flattener:
@@ -64,45 +83,23 @@ class _Flattener:
         element = self.element(diagram, ref, prefix, where)
         path = f"{prefix}{ref.block}"
         if isinstance(element, Diagram):
-            if ref.port not in element.exported_outputs:
-                valid = ", ".join(element.exported_outputs) or "none"
-                raise BuildError(
-                    f"{where}: subsystem {path} exports no output {ref.port!r}; outputs: {valid}",
-                    f"{path}.{ref.port}",
-                )
+            _require(ref.port, element.exported_outputs, "output", path, where)
             inner = element.exported_outputs[ref.port]
             return self.output(element, inner, f"{path}.", where)
-        if ref.port not in element.output_widths():
-            valid = ", ".join(element.output_widths()) or "none"
-            raise BuildError(
-                f"{where}: block {path} {_describe(element)} has no output port {ref.port!r}; "
-                f"outputs: {valid}",
-                f"{path}.{ref.port}",
-            )
+        _require(ref.port, element.output_widths(), "output", path, where, element)
         return path, ref.port
 
     def inputs(self, diagram: Diagram, ref: PortRef, prefix: str, where: str) -> list[Port]:
         element = self.element(diagram, ref, prefix, where)
         path = f"{prefix}{ref.block}"
         if isinstance(element, Diagram):
-            if ref.port not in element.exported_inputs:
-                valid = ", ".join(element.exported_inputs) or "none"
-                raise BuildError(
-                    f"{where}: subsystem {path} exports no input {ref.port!r}; inputs: {valid}",
-                    f"{path}.{ref.port}",
-                )
+            _require(ref.port, element.exported_inputs, "input", path, where)
             return [
                 leaf
                 for inner in element.exported_inputs[ref.port]
                 for leaf in self.inputs(element, inner, f"{path}.", where)
             ]
-        if ref.port not in element.input_widths():
-            valid = ", ".join(element.input_widths()) or "none"
-            raise BuildError(
-                f"{where}: block {path} {_describe(element)} has no input port {ref.port!r}; "
-                f"inputs: {valid}",
-                f"{path}.{ref.port}",
-            )
+        _require(ref.port, element.input_widths(), "input", path, where, element)
         return [(path, ref.port)]
 
     def attach(self, leaf_input: Port, leaf_source: Port, written: str) -> None:

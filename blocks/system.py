@@ -293,33 +293,14 @@ class Simulator:
         self.advance(max(target - self.k, 0), loggers)
 
     def _advance(self, samples: int, loggers: list[Logger]) -> None:
-        Ts = self.system.Ts
         if samples == 0:  # still call once: compiles (or loads) the loop
-            self.system._run_chunk(
-                self.k,
-                0,
-                Ts,
-                self._sig,
-                self._state,
-                self._params,
-                self._log_buffer,
-                self._log_index,
-            )
+            self._chunk(0)
         remaining = samples
         while remaining > 0:
             n = min(remaining, self.chunk)
             started = time.perf_counter()
             try:
-                status, i = self.system._run_chunk(
-                    self.k,
-                    n,
-                    Ts,
-                    self._sig,
-                    self._state,
-                    self._params,
-                    self._log_buffer,
-                    self._log_index,
-                )
+                status, i = self._chunk(n)
             except ArithmeticError as exc:  # a kernel jitted without error_model="numpy"
                 self._failed = SimulationError(
                     f"a kernel raised {type(exc).__name__} ({exc}) in samples {self.k} to "
@@ -336,6 +317,13 @@ class Simulator:
             if status:
                 self._failed = self._numerical_error(status, self.k - (status == 2))
                 raise self._failed
+
+    def _chunk(self, n: int) -> tuple[int, int]:
+        """Run the compiled loop over the next n samples: (status, index) as codegen says."""
+        return self.system._run_chunk(
+            self.k, n, self.system.Ts, self._sig, self._state, self._params,
+            self._log_buffer, self._log_index,
+        )  # fmt: skip
 
     def _deliver(self, done: int, loggers: list[Logger]) -> None:
         if done == 0:

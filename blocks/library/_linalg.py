@@ -9,11 +9,8 @@ import numpy as np
 @numba.njit
 def matvec(M: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
     """out = M v, without allocating."""
-    for i in range(M.shape[0]):
-        acc = 0.0
-        for j in range(M.shape[1]):
-            acc += M[i, j] * v[j]
-        out[i] = acc
+    out[:] = 0.0
+    matvec_add(M, v, out)
 
 
 @numba.njit

@@ -8,6 +8,7 @@ from ..block import Block, kernel
 from ..errors import BuildError
 from ..params import Param
 from ..registry import register
+from ._base import Combiner, Elementwise
 from ._linalg import matvec
 
 
@@ -42,31 +43,13 @@ class Gain(Block):
         matvec(p.K, u.u, y.y)
 
 
-def _parse_signs(signs: str) -> np.ndarray:
-    if not signs or any(c not in "+-" for c in signs):
-        raise BuildError(f"must be a string of '+' and '-', one per input, got {signs!r}", "signs")
-    return np.array([1.0 if c == "+" else -1.0 for c in signs])
-
-
 @register
-class Sum(Block):
+class Sum(Combiner):
     """y = sum of the inputs u1, u2, ... with the signs given as a string like '+-'."""
 
     type_name = "sum"
     signs = Param("++", "one '+' or '-' per input, e.g. '+-' for u1 - u2", kind="text")
-    width = Param(1, "width of every input and of the output", kind="integer", minimum=1)
-
-    def check(self) -> None:
-        _parse_signs(self.signs)
-
-    def input_widths(self) -> dict[str, int]:
-        return {f"u{i + 1}": self.width for i in range(len(self.signs))}
-
-    def output_widths(self) -> dict[str, int]:
-        return {"y": self.width}
-
-    def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
-        return {"signs": _parse_signs(self.signs)}
+    operators, codes, array = "signs", {"+": 1.0, "-": -1.0}, "signs"
 
     @kernel
     def output(t, p, x, u, y):
@@ -78,25 +61,12 @@ class Sum(Block):
 
 
 @register
-class Product(Block):
+class Product(Combiner):
     """y = elementwise product of u1, u2, ..., each multiplied ('*') or divided ('/')."""
 
     type_name = "product"
     ops = Param("**", "one '*' or '/' per input, e.g. '*/' for u1 / u2", kind="text")
-    width = Param(1, "width of every input and of the output", kind="integer", minimum=1)
-
-    def check(self) -> None:
-        if not self.ops or any(c not in "*/" for c in self.ops):
-            raise BuildError(f"must be a string of '*' and '/', got {self.ops!r}", "ops")
-
-    def input_widths(self) -> dict[str, int]:
-        return {f"u{i + 1}": self.width for i in range(len(self.ops))}
-
-    def output_widths(self) -> dict[str, int]:
-        return {"y": self.width}
-
-    def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
-        return {"divide": np.array([c == "/" for c in self.ops], dtype=np.float64)}
+    operators, codes, array = "ops", {"*": 0.0, "/": 1.0}, "divide"
 
     @kernel
     def output(t, p, x, u, y):
@@ -111,37 +81,19 @@ class Product(Block):
 
 
 @register
-class Saturation(Block):
+class Saturation(Elementwise):
     """y = u clipped to [lower, upper] (scalars or vectors of the width)."""
 
     type_name = "saturation"
     lower = Param(-1.0, "lower limit", shape=None)
     upper = Param(1.0, "upper limit", shape=None)
-    width = Param(1, "width of input and output", kind="integer", minimum=1)
 
     def check(self) -> None:
-        for name in ("lower", "upper"):
-            if self.parameters[name].size not in (1, self.width) or self.parameters[name].ndim > 1:
-                raise BuildError(f"must be a scalar or a vector of width {self.width}", name)
-        lower, upper = self._limits()
-        if np.any(lower > upper):
+        if np.any(self.per_channel("lower") > self.per_channel("upper")):
             raise BuildError("must not exceed upper", "lower")
 
-    def _limits(self) -> tuple[np.ndarray, np.ndarray]:
-        return tuple(
-            np.broadcast_to(self.parameters[n].ravel(), (self.width,)).astype(np.float64)
-            for n in ("lower", "upper")
-        )  # type: ignore[return-value]
-
-    def input_widths(self) -> dict[str, int]:
-        return {"u": self.width}
-
-    def output_widths(self) -> dict[str, int]:
-        return {"y": self.width}
-
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
-        lower, upper = self._limits()
-        return {"lower": lower, "upper": upper}
+        return {"lower": self.per_channel("lower"), "upper": self.per_channel("upper")}
 
     @kernel
     def output(t, p, x, u, y):

@@ -8,11 +8,12 @@ from ..block import Block, kernel
 from ..errors import BuildError
 from ..params import Param
 from ..registry import register
+from ._base import Elementwise
 from ._linalg import matvec, matvec_add
 
 
 @register
-class Delay(Block):
+class Delay(Elementwise):
     """y[k] = u[k - samples] (z^-samples), `initial` before the first input arrives.
 
     State: a ring buffer of `samples` rows of width, then the read position.
@@ -20,25 +21,17 @@ class Delay(Block):
 
     type_name = "delay"
     samples = Param(1, "delay in samples of the block", kind="integer", minimum=1)
-    width = Param(1, "width of input and output", kind="integer", minimum=1)
     initial = Param(0.0, "output before the first delayed input (scalar or vector)", shape=None)
     feedthrough = {"y": ()}
 
     def check(self) -> None:
-        if self.initial.ndim > 1 or self.initial.size not in (1, self.width):
-            raise BuildError(f"must be a scalar or a vector of width {self.width}", "initial")
-
-    def input_widths(self) -> dict[str, int]:
-        return {"u": self.width}
-
-    def output_widths(self) -> dict[str, int]:
-        return {"y": self.width}
+        self.per_channel("initial")
 
     def n_states(self) -> int:
         return self.samples * self.width + 1
 
     def initial_state(self) -> np.ndarray:
-        ring = np.broadcast_to(self.initial.ravel(), (self.samples, self.width))
+        ring = np.broadcast_to(self.per_channel("initial"), (self.samples, self.width))
         return np.concatenate([ring.ravel(), [0.0]])
 
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
@@ -64,7 +57,7 @@ _INTEGRATORS = ("forward_euler", "backward_euler", "trapezoidal")
 
 
 @register
-class Integrator(Block):
+class Integrator(Elementwise):
     """Discrete integrator of gain * u at the block's sample time dt.
 
     forward_euler: y[k] = x[k], no feedthrough (usable to break loops); backward_euler:
@@ -76,17 +69,9 @@ class Integrator(Block):
     method = Param("forward_euler", "discretisation", kind="choice", choices=_INTEGRATORS)
     gain = Param(1.0, "integrator gain K")
     initial = Param(0.0, "initial value (scalar or vector)", shape=None)
-    width = Param(1, "width of input and output", kind="integer", minimum=1)
 
     def check(self) -> None:
-        if self.initial.ndim > 1 or self.initial.size not in (1, self.width):
-            raise BuildError(f"must be a scalar or a vector of width {self.width}", "initial")
-
-    def input_widths(self) -> dict[str, int]:
-        return {"u": self.width}
-
-    def output_widths(self) -> dict[str, int]:
-        return {"y": self.width}
+        self.per_channel("initial")
 
     def direct_feedthrough(self) -> dict[str, tuple[str, ...]]:
         return {"y": () if self.method == "forward_euler" else ("u",)}
@@ -95,7 +80,7 @@ class Integrator(Block):
         return self.width
 
     def initial_state(self) -> np.ndarray:
-        return np.broadcast_to(self.initial.ravel(), (self.width,)).astype(np.float64)
+        return self.per_channel("initial")
 
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
         step = float(self.gain) * dt

@@ -7,6 +7,18 @@ import numpy as np
 from blocks import Diagram, Results, System
 
 
+def p_loop(gain: float, name: str = "p_loop") -> Diagram:
+    """err = r - y, u = gain err, plant 1/s (ZOH); err.u1 is left for the reference."""
+    d = Diagram(name)
+    d.add("err", "sum", signs="+-")
+    d.add("ctrl", "gain", gain=gain)
+    d.add("plant", "lti", num=[1.0], den=[1.0, 0.0])
+    d.connect("plant.y", "err.u2")
+    d.connect("err.y", "ctrl.u")
+    d.connect("ctrl.y", "plant.u")
+    return d
+
+
 def build_both(diagram: Diagram, Ts: float, **kwargs: object) -> tuple[System, System]:
     """The diagram built compiled and in Python mode."""
     return diagram.build(Ts, **kwargs), diagram.build(Ts, mode="python", **kwargs)

@@ -217,7 +217,7 @@ def test_errors_in_subsystems_carry_the_outer_name():
     outer.add("sub", inner)
     expect(["input sub.g.u", "not connected"], lambda: outer.build(Ts), key="sub.g.u")
     outer.connect("src.y", "sub.nope")
-    expect(["subsystem sub exports no input 'nope'", "inputs: u"], lambda: outer.build(Ts))
+    expect(["subsystem sub exports no input port 'nope'", "inputs: u"], lambda: outer.build(Ts))
 
 
 def test_register_rejects_non_blocks():

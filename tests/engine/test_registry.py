@@ -35,9 +35,7 @@ def third_party(tmp_path, monkeypatch):
     info = tmp_path / "fake_ltvff_plugin-0.1.dist-info"
     info.mkdir()
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: fake-ltvff-plugin\nVersion: 0.1\n")
-    (info / "entry_points.txt").write_text(
-        "[ltvff.blocks]\ntriple = fake_ltvff_plugin:Triple\n"
-    )
+    (info / "entry_points.txt").write_text("[ltvff.blocks]\ntriple = fake_ltvff_plugin:Triple\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     registry._entry_points.cache_clear()
     yield
@@ -66,8 +64,20 @@ def test_entry_point_block_is_usable_by_name_in_a_spec(third_party):
 def test_block_listing_covers_the_library():
     names = set(block_types())
     assert {
-        "constant", "step", "ramp", "sine", "table", "function", "gain", "sum", "product",
-        "saturation", "delay", "integrator", "state_space", "lti",
+        "constant",
+        "step",
+        "ramp",
+        "sine",
+        "table",
+        "function",
+        "gain",
+        "sum",
+        "product",
+        "saturation",
+        "delay",
+        "integrator",
+        "state_space",
+        "lti",
     } <= names
 
 
@@ -87,7 +97,8 @@ def test_progress_bar_draws_on_its_stream():
     from .test_semantics import closed_loop
 
     stream = io.StringIO()
-    closed_loop(1.0).build(1e-3).run(samples=50, chunk=10,
-                                     loggers=[ProgressBar(stream, force=True)], progress=False)
+    closed_loop(1.0).build(1e-3).run(
+        samples=50, chunk=10, loggers=[ProgressBar(stream, force=True)], progress=False
+    )
     text = stream.getvalue()
     assert text.count("\r") == 5 and "100.0%" in text and text.endswith("\n")

@@ -8,7 +8,7 @@ import scipy.signal
 
 from blocks import Diagram
 
-from .helpers import assert_same_results, build_both, run
+from .helpers import assert_same_results, build_both, p_loop, run
 
 Ts = 1e-2
 
@@ -67,15 +67,9 @@ def test_zoh_double_integrator_equals_exact_samples():
 
 def closed_loop(gain: float) -> Diagram:
     """Unit step into a P controller on a ZOH integrator plant 1/s, unity feedback."""
-    d = Diagram("p_loop")
+    d = p_loop(gain)
     d.add("ref", "step")
-    d.add("err", "sum", signs="+-")
-    d.add("ctrl", "gain", gain=gain)
-    d.add("plant", "lti", num=[1.0], den=[1.0, 0.0])
     d.connect("ref.y", "err.u1")
-    d.connect("plant.y", "err.u2")
-    d.connect("err.y", "ctrl.u")
-    d.connect("ctrl.y", "plant.u")
     return d
 
 

@@ -7,6 +7,7 @@ import pytest
 
 from blocks import BuildError, Diagram, Results
 
+from .helpers import p_loop
 from .test_semantics import Ts, closed_loop
 
 
@@ -31,7 +32,9 @@ def test_advance_read_change_go_on(loop_system):
     expected = 1 - (1 - y30) * (1 - 50 * Ts) ** k
     np.testing.assert_allclose(y[30:], expected, rtol=1e-12)
     # the system itself is untouched: a new simulation uses the built gain
-    assert loop_system.simulator()._params[loop_system._layouts[2].param_slots[0]][0, 0] == 20.0
+    fresh = loop_system.simulator()
+    fresh.advance(1)
+    assert fresh.signal("ctrl.y")[0] == pytest.approx(20.0)  # 20 * (1 - 0)
 
 
 def test_set_param_rejects_structural_changes(loop_system):
@@ -98,13 +101,7 @@ def test_log_selects_signals():
 
 
 def loop_subsystem() -> Diagram:
-    inner = Diagram("p_loop")
-    inner.add("err", "sum", signs="+-")
-    inner.add("ctrl", "gain", gain=20.0)
-    inner.add("plant", "lti", num=[1.0], den=[1.0, 0.0])
-    inner.connect("err.y", "ctrl.u")
-    inner.connect("ctrl.y", "plant.u")
-    inner.connect("plant.y", "err.u2")
+    inner = p_loop(20.0)
     inner.export_input("r", "err.u1")
     inner.export_output("y", "plant.y")
     return inner
