@@ -13,7 +13,6 @@ from functools import cache
 
 import numpy as np
 import pytest
-import sympy
 from scipy.integrate import quad, solve_ivp
 from scipy.linalg import expm
 from scipy.optimize import brentq
@@ -143,13 +142,21 @@ def test_eval_compliance_is_eq22_and_its_derivatives() -> None:
         np.testing.assert_allclose(values, expected, rtol=1e-12, atol=1e-20)
 
 
+def _power_series_quotient(num: list[float], den: list[float], order: int) -> np.ndarray:
+    """Taylor coefficients of num(s)/den(s) at s = 0 by power-series long division."""
+    q = np.zeros(order)
+    for k in range(order):
+        known = sum(den[j] * q[k - j] for j in range(1, min(k, len(den) - 1) + 1))
+        q[k] = ((num[k] if k < len(num) else 0.0) - known) / den[0]
+    return q
+
+
 def test_snap_gains_are_the_taylor_coefficients_of_the_inverse() -> None:
-    """1/(1/(m s^2) + C0) = m s^2 - m^2 C0 s^4 + O(s^6): gains on a_d and s_d (sympy)."""
-    s, m, c0 = sympy.symbols("s m C0", positive=True)
-    series = sympy.series(1 / (1 / (m * s**2) + c0), s, 0, 6).removeO()
+    """1/(1/(m s^2) + C0) = m s^2/(1 + m C0 s^2) = m s^2 - m^2 C0 s^4 + O(s^6)."""
     mass, C0 = M, float(MODEL(0.1))
-    acceleration_gain = float(series.coeff(s, 2).subs({m: mass, c0: C0}))
-    snap_gain = float(series.coeff(s, 4).subs({m: mass, c0: C0}))
+    series = _power_series_quotient([0.0, 0.0, mass], [1.0, 0.0, mass * C0], 6)
+    acceleration_gain, snap_gain = series[2], series[4]
+    assert series[[0, 1, 3, 5]].tolist() == [0.0, 0.0, 0.0, 0.0]
     assert acceleration_feedforward(mass, 1.0) == pytest.approx(acceleration_gain, rel=1e-15)
     assert snap_feedforward(mass, 1.0, 0.0, C0) == pytest.approx(acceleration_gain, rel=1e-15)
     assert snap_feedforward(mass, 0.0, 1.0, C0) == pytest.approx(snap_gain, rel=1e-14)
