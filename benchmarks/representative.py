@@ -10,7 +10,7 @@ moving point of interest). `run_handwritten` does the same arithmetic in one fus
 
     design = representative_design()
     results = build_system(design).run(samples=100_000, progress=False)
-    by_hand = run_handwritten(design, 100_000)   # same keys as LOGGED, equal to 1e-12
+    by_hand = run_handwritten(design, 100_000)  # same keys as LOGGED; equal bit for bit here
 """
 
 from __future__ import annotations
@@ -225,7 +225,7 @@ def representative_design(Ts: float = TS) -> RepresentativeDesign:
 
 
 def frozen_spectral_radius(design: RepresentativeDesign, sweep: float) -> float:
-    """Largest |eigenvalue| of the closed loop with the output row frozen at cos(SWEEP t) = sweep."""
+    """Largest |eigenvalue| of the closed loop, the output row frozen at cos(SWEEP t) = sweep."""
     row = np.zeros(design.plant_A.shape[0])
     output_row(np.arccos(sweep) / SWEEP_RAD_S, row)
     Ac, Bc, Cc, Dc = design.controller
@@ -292,6 +292,7 @@ def handwritten_loop(
     bc = np.ascontiguousarray(Bc[:, 0])
     for k in range(error.shape[0]):
         t = k * Ts
+        # the library sine, bias + amplitude sin(2 pi f t + phase), with bias = phase = 0
         reference = 0.0 + amplitude * np.sin(2.0 * np.pi * frequency_hz * t + 0.0)
         output_row(t, row)
         y = dot(row, xp)
@@ -350,7 +351,9 @@ def python_control_loop(design: RepresentativeDesign) -> Any:
             name="plant",
         ),
     ]
-    return control.interconnect(systems, inplist="r", outlist=["e", "f", "y"], dt=Ts)
+    return control.interconnect(
+        systems, inplist="r", outlist=["e", "f", "y"], inputs="r", outputs=["e", "f", "y"], dt=Ts
+    )
 
 
 def run_python_control(

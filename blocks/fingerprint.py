@@ -1,14 +1,17 @@
 """A digest of everything a kernel's compiled code depends on, for the disk cache key.
 
 numba does not invalidate a cached caller when a callee changes, and it freezes global and
-closure values as constants; so the digest covers the kernel's source, and recursively the
-source or value of every global and closure variable it names.
+closure values as constants; so the digest covers the source file of each kernel, and
+recursively of every function it names through globals and closures, and the value of every
+constant it names.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import inspect
+import os
 import types
 from typing import Any
 
@@ -21,11 +24,22 @@ def _python_function(obj: Any) -> types.FunctionType | None:
 
 
 def _source(func: types.FunctionType) -> str:
+    """The whole source file of the function's module (so helpers, overloads and constants
+    beside it count too), else the function's own source, else its bytecode."""
     try:
+        path = inspect.getsourcefile(func)
+        if path and os.path.exists(path):
+            return _file_text(path, os.stat(path).st_mtime_ns)
         return inspect.getsource(func)
     except (OSError, TypeError):
         code = func.__code__
         return repr((code.co_code, code.co_consts, code.co_names))
+
+
+@functools.cache
+def _file_text(path: str, mtime_ns: int) -> str:
+    with open(path, encoding="utf-8") as handle:
+        return handle.read()
 
 
 def _value_token(value: Any) -> str | None:

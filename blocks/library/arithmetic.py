@@ -6,10 +6,10 @@ import numpy as np
 
 from ..block import Block, kernel
 from ..errors import BuildError
+from ..kernels import matvec
 from ..params import Param
 from ..registry import register
 from ._base import Combiner, Elementwise
-from ._linalg import matvec
 
 
 @register

@@ -6,10 +6,10 @@ import numpy as np
 
 from ..block import Block, kernel
 from ..errors import BuildError
+from ..kernels import assign, matvec, matvec_add
 from ..params import Param
 from ..registry import register
 from ._base import Elementwise
-from ._linalg import matvec, matvec_add
 
 
 @register
@@ -159,7 +159,7 @@ class StateSpaceKernels(Block):
     def update(t, p, x, u):
         matvec(p.A, x, p.work)
         matvec_add(p.B, u.u, p.work)
-        x[:] = p.work
+        assign(x, p.work)
 
 
 def as_matrices(

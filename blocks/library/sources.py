@@ -10,6 +10,7 @@ import numpy as np
 
 from ..block import Block, kernel
 from ..errors import BuildError
+from ..kernels import assign
 from ..params import Param
 from ..registry import register
 
@@ -50,7 +51,7 @@ class Constant(_VectorSource):
 
     @kernel
     def output(t, p, x, u, y):
-        y.y[:] = p.value
+        assign(y.y, p.value)
 
 
 @register
@@ -72,9 +73,9 @@ class Step(_VectorSource):
     @kernel
     def output(t, p, x, u, y):
         if t >= p.step_time[0]:
-            y.y[:] = p.final
+            assign(y.y, p.final)
         else:
-            y.y[:] = p.initial
+            assign(y.y, p.initial)
 
 
 @register
@@ -162,19 +163,19 @@ class Table(Block):
     def output(t, p, x, u, y):
         rows, times, n = p.rows, p.times, p.rows.shape[0]
         if p.mode[0] == 2.0:
-            y.y[:] = rows[min(int(np.rint(t / p.dt[0])), n - 1)]
+            assign(y.y, rows[min(int(np.rint(t / p.dt[0])), n - 1)])
             return
         j = np.searchsorted(times, t, side="right") - 1
         if j < 0:
-            y.y[:] = rows[0]
+            assign(y.y, rows[0])
         elif j >= n - 1:
-            y.y[:] = rows[n - 1]
+            assign(y.y, rows[n - 1])
         elif p.mode[0] == 1.0:
             w = (t - times[j]) / (times[j + 1] - times[j])
             for i in range(y.y.shape[0]):
                 y.y[i] = (1.0 - w) * rows[j, i] + w * rows[j + 1, i]
         else:
-            y.y[:] = rows[j]
+            assign(y.y, rows[j])
 
 
 @cache
@@ -183,7 +184,7 @@ def _function_kernel(function: Callable[[float], object]) -> Callable[..., None]
 
     @numba.njit(error_model="numpy")
     def output(t, p, x, u, y):
-        y.y[:] = function(t)
+        assign(y.y, function(t))
 
     return output
 

@@ -1,0 +1,1 @@
+"""Engine speed benchmarks (pytest-benchmark); the representative loop is importable."""

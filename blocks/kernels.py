@@ -1,0 +1,47 @@
+"""Allocation-free helpers for kernels (njit). Numba's slice assignment `y[:] = v` costs
+~80 ns a call, a loop ~2 ns: kernels write through these instead."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numba.extending import overload
+
+
+def assign(dst: np.ndarray, value: float | np.ndarray) -> None:
+    """dst[:] = value for a scalar or an array of dst's length, without numba's slice path."""
+    dst[:] = value
+
+
+@overload(assign, inline="always")
+def _assign(dst, value):
+    if isinstance(value, numba.types.Number):
+
+        def fill(dst, value):
+            for i in range(dst.shape[0]):
+                dst[i] = value
+
+        return fill
+
+    def copy(dst, value):
+        for i in range(dst.shape[0]):
+            dst[i] = value[i]
+
+    return copy
+
+
+@numba.njit
+def matvec_add(M: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
+    """out += M v, without allocating."""
+    for i in range(M.shape[0]):
+        acc = 0.0
+        for j in range(M.shape[1]):
+            acc += M[i, j] * v[j]
+        out[i] += acc
+
+
+@numba.njit
+def matvec(M: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
+    """out = M v, without allocating."""
+    assign(out, 0.0)
+    matvec_add(M, v, out)
