@@ -30,7 +30,7 @@ def _assign(dst, value):
     return copy
 
 
-@numba.njit
+@numba.njit(inline="always")
 def matvec_add(M: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
     """out += M v, without allocating."""
     for i in range(M.shape[0]):
@@ -40,8 +40,27 @@ def matvec_add(M: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
         out[i] += acc
 
 
-@numba.njit
+@numba.njit(inline="always")
 def matvec(M: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
     """out = M v, without allocating."""
     assign(out, 0.0)
     matvec_add(M, v, out)
+
+
+@numba.njit(inline="always")
+def nonfinite(values: np.ndarray, n: int) -> bool:
+    """Whether values[:n] holds a NaN or an Inf: four independent sums of v * 0 (0 or NaN),
+    so the check costs about n/4 cycles instead of a serial chain of n additions."""
+    s0 = s1 = s2 = s3 = 0.0
+    j = 0
+    while j + 4 <= n:
+        s0 += values[j] * 0.0
+        s1 += values[j + 1] * 0.0
+        s2 += values[j + 2] * 0.0
+        s3 += values[j + 3] * 0.0
+        j += 4
+    while j < n:
+        s0 += values[j] * 0.0
+        j += 1
+    total = (s0 + s1) + (s2 + s3)
+    return total != total

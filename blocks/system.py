@@ -13,6 +13,7 @@ parameter arrays) and advances in chunks, so one System serves any number of run
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata
 import math
 import platform
@@ -42,6 +43,7 @@ def _check_sample_time(Ts: Any) -> float:
     return float(Ts)
 
 
+@functools.cache
 def versions() -> dict[str, str]:
     """Versions of Python and the packages that decide the numbers."""
     found = {"python": platform.python_version()}
@@ -263,8 +265,9 @@ class Simulator:
         self._log_index = np.concatenate(
             [np.arange(s.start, s.stop) for s in self._log_slices] or [np.zeros(0)]
         ).astype(np.int64)
-        self._log_buffer = np.zeros((chunk, self._log_index.shape[0]))
-        self._kept: list[np.ndarray] = []
+        width = self._log_index.shape[0]
+        self._log_buffer = np.zeros((0 if keep else chunk, width))
+        self._store = np.zeros((0, width))  # everything logged so far, when keep
         self._failed: SimulationError | None = None
 
     @property
@@ -293,23 +296,18 @@ class Simulator:
         self.advance(max(target - self.k, 0), loggers)
 
     def _advance(self, samples: int, loggers: list[Logger]) -> None:
+        self._reserve(samples)
         if samples == 0:  # still call once: compiles (or loads) the loop
-            self._chunk(0)
+            self._chunk(0, strict=False)
         remaining = samples
         while remaining > 0:
             n = min(remaining, self.chunk)
-            started = time.perf_counter()
-            try:
-                status, i = self._chunk(n)
-            except ArithmeticError as exc:  # a kernel jitted without error_model="numpy"
-                self._failed = SimulationError(
-                    f"a kernel raised {type(exc).__name__} ({exc}) in samples {self.k} to "
-                    f"{self.k + n - 1}; decorate kernels with @blocks.kernel to get the exact "
-                    "sample and port",
-                    results=self.results(),
-                )
-                raise self._failed from None
-            self.run_s += time.perf_counter() - started
+            saved = self._sig.copy(), self._state.copy()
+            status, i = self._chunk(n, strict=False)
+            if status == 3 or (status == 1 and not np.all(np.isfinite(self._state))):
+                # a state went non-finite in this chunk: redo it checking after each update
+                self._sig[:], self._state[:] = saved
+                status, i = self._chunk(n, strict=True)
             done = i + 1 if status == 2 else (i if status == 1 else n)
             self._deliver(done, loggers)
             self.k += done
@@ -318,24 +316,44 @@ class Simulator:
                 self._failed = self._numerical_error(status, self.k - (status == 2))
                 raise self._failed
 
-    def _chunk(self, n: int) -> tuple[int, int]:
+    def _reserve(self, samples: int) -> None:
+        """Room in the results store for `samples` more samples (one allocation per run)."""
+        rows = self._store.shape[0]
+        if self.keep and self.k + samples > rows:
+            grown = np.empty((max(self.k + samples, 2 * rows), self._store.shape[1]))
+            grown[: self.k] = self._store[: self.k]
+            self._store = grown
+
+    def _log_target(self, n: int) -> np.ndarray:
+        return self._store[self.k : self.k + n] if self.keep else self._log_buffer[:n]
+
+    def _chunk(self, n: int, strict: bool) -> tuple[int, int]:
         """Run the compiled loop over the next n samples: (status, index) as codegen says."""
-        return self.system._run_chunk(
-            self.k, n, self.system.Ts, self._sig, self._state, self._params,
-            self._log_buffer, self._log_index,
-        )  # fmt: skip
+        started = time.perf_counter()
+        try:
+            return self.system._run_chunk(
+                self.k, n, self.system.Ts, self._sig, self._state, self._params,
+                self._log_target(n), self._log_index, strict,
+            )  # fmt: skip
+        except ArithmeticError as exc:  # a kernel jitted without error_model="numpy"
+            self._failed = SimulationError(
+                f"a kernel raised {type(exc).__name__} ({exc}) in samples {self.k} to "
+                f"{self.k + n - 1}; decorate kernels with @blocks.kernel to get the exact "
+                "sample and port",
+                results=self.results(),
+            )
+            raise self._failed from None
+        finally:
+            self.run_s += time.perf_counter() - started
 
     def _deliver(self, done: int, loggers: list[Logger]) -> None:
-        if done == 0:
+        if done == 0 or not loggers:
             return
-        block = self._log_buffer[:done].copy()
-        if self.keep:
-            self._kept.append(block)
-        if loggers:
-            t = np.arange(self.k, self.k + done) * self.system.Ts
-            signals = self._split(block)
-            for logger in loggers:
-                logger.chunk(t, signals)
+        block = self._log_target(done) if self.keep else self._log_buffer[:done].copy()
+        t = np.arange(self.k, self.k + done) * self.system.Ts
+        signals = self._split(block)
+        for logger in loggers:
+            logger.chunk(t, signals)
 
     def _split(self, block: np.ndarray) -> dict[str, np.ndarray]:
         signals, column = {}, 0
@@ -413,7 +431,7 @@ class Simulator:
 
     def results(self) -> Results:
         """Everything logged so far, with metadata and timings."""
-        columns = np.concatenate(self._kept) if self._kept else self._log_buffer[:0]
+        columns = self._store[: self.k] if self.keep else self._store[:0]
         meta = self.system.metadata()
         meta["timing"]["run_s"] = self.run_s
         meta["samples"] = int(columns.shape[0])

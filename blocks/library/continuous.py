@@ -5,7 +5,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-import scipy.signal
 
 from ..errors import BuildError
 from ..params import Param
@@ -15,6 +14,8 @@ from .discrete import StateSpaceKernels, as_matrices, check_state_space
 
 def system_matrices(system: Any) -> tuple[np.ndarray, ...]:
     """(A, B, C, D) of a scipy.signal LTI system or a python-control StateSpace/TransferFunction."""
+    import scipy.signal  # here, not at import: it costs ~0.8 s of every process's start
+
     if isinstance(system, scipy.signal.lti):
         if system.dt is not None:
             raise BuildError("must be a continuous-time system (dt is set)", "system")
@@ -75,13 +76,17 @@ class LTI(StateSpaceKernels):
                 raise BuildError("must have a non-zero leading coefficient", "den")
             if self.num.size > self.den.size:
                 raise BuildError("an improper transfer function cannot be realised", "num")
-            return as_matrices(*scipy.signal.tf2ss(self.num, self.den))
+            from scipy.signal import tf2ss
+
+            return as_matrices(*tf2ss(self.num, self.den))
         return as_matrices(self.A, self.B, self.C, self.D)
 
     def matrices(self, dt: float) -> tuple[np.ndarray, ...]:
         A, B, C, D = self.continuous()
         method = "bilinear" if self.method == "tustin" else "zoh"
-        Ad, Bd, Cd, Dd, _ = scipy.signal.cont2discrete((A, B, C, D), dt, method=method)
+        from scipy.signal import cont2discrete
+
+        Ad, Bd, Cd, Dd, _ = cont2discrete((A, B, C, D), dt, method=method)
         return Ad, Bd, Cd, Dd
 
     def spec_values(self) -> dict[str, Any]:
