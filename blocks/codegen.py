@@ -30,6 +30,7 @@ from typing import Any
 import numba
 
 from .fingerprint import fingerprint, importable
+from .kernels import nonfinite
 
 CACHE_ENV = "LTVFF_CACHE_DIR"
 
@@ -137,7 +138,9 @@ def _kernels(layouts: Sequence[BlockLayout]) -> list[Callable[..., None]]:
 
 def loop_digest(source: str, layouts: Sequence[BlockLayout]) -> str:
     """Cache key: the loop source, every kernel it calls, and the numba and Python versions."""
-    key = "\n".join([source, fingerprint(*_kernels(layouts)), numba.__version__, sys.version])
+    engine = fingerprint(generate_source, nonfinite)  # how this module turns kernels into a loop
+    kernels = fingerprint(*_kernels(layouts))
+    key = "\n".join([source, engine, kernels, numba.__version__, sys.version])
     return hashlib.sha256(key.encode()).hexdigest()[:24]
 
 

@@ -1,5 +1,10 @@
-"""Allocation-free helpers for kernels (njit). Numba's slice assignment `y[:] = v` costs
-~80 ns a call, a loop ~2 ns: kernels write through these instead."""
+"""Allocation-free helpers for kernels (njit).
+
+Two costs to avoid in kernels, measured here: numba's slice assignment `y[:] = v` (~80 ns a
+call; a loop costs ~2 ns) and calls to other njit functions taking arrays (reference counts
+on every array, ~10 ns a call): write the loops in the kernel, or use `assign`, which numba
+inlines.
+"""
 
 from __future__ import annotations
 
@@ -30,24 +35,7 @@ def _assign(dst, value):
     return copy
 
 
-@numba.njit(inline="always")
-def matvec_add(M: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
-    """out += M v, without allocating."""
-    for i in range(M.shape[0]):
-        acc = 0.0
-        for j in range(M.shape[1]):
-            acc += M[i, j] * v[j]
-        out[i] += acc
-
-
-@numba.njit(inline="always")
-def matvec(M: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
-    """out = M v, without allocating."""
-    assign(out, 0.0)
-    matvec_add(M, v, out)
-
-
-@numba.njit(inline="always")
+@numba.njit
 def nonfinite(values: np.ndarray, n: int) -> bool:
     """Whether values[:n] holds a NaN or an Inf: four independent sums of v * 0 (0 or NaN),
     so the check costs about n/4 cycles instead of a serial chain of n additions."""

@@ -6,7 +6,6 @@ import numpy as np
 
 from ..block import Block, kernel
 from ..errors import BuildError
-from ..kernels import matvec
 from ..params import Param
 from ..registry import register
 from ._base import Combiner, Elementwise
@@ -40,7 +39,12 @@ class Gain(Block):
 
     @kernel
     def output(t, p, x, u, y):
-        matvec(p.K, u.u, y.y)
+        K = p.K
+        for i in range(K.shape[0]):
+            acc = 0.0
+            for j in range(K.shape[1]):
+                acc += K[i, j] * u.u[j]
+            y.y[i] = acc
 
 
 @register

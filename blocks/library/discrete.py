@@ -6,7 +6,7 @@ import numpy as np
 
 from ..block import Block, kernel
 from ..errors import BuildError
-from ..kernels import assign, matvec, matvec_add
+from ..kernels import assign
 from ..params import Param
 from ..registry import register
 from ._base import Elementwise
@@ -152,14 +152,26 @@ class StateSpaceKernels(Block):
 
     @kernel
     def output(t, p, x, u, y):
-        matvec(p.C, x, y.y)
-        matvec_add(p.D, u.u, y.y)
+        C, D = p.C, p.D
+        for i in range(C.shape[0]):
+            acc = 0.0
+            for j in range(C.shape[1]):
+                acc += C[i, j] * x[j]
+            for j in range(D.shape[1]):
+                acc += D[i, j] * u.u[j]
+            y.y[i] = acc
 
     @kernel
     def update(t, p, x, u):
-        matvec(p.A, x, p.work)
-        matvec_add(p.B, u.u, p.work)
-        assign(x, p.work)
+        A, B, work = p.A, p.B, p.work
+        for i in range(A.shape[0]):
+            acc = 0.0
+            for j in range(A.shape[1]):
+                acc += A[i, j] * x[j]
+            for j in range(B.shape[1]):
+                acc += B[i, j] * u.u[j]
+            work[i] = acc
+        assign(x, work)
 
 
 def as_matrices(
