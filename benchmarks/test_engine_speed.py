@@ -57,16 +57,13 @@ import json, time
 started = time.perf_counter()
 from benchmarks.representative import build_system, representative_design
 imported = time.perf_counter()
-import scipy.signal  # blocks.library imports it at the first block-type lookup: timed alone
-signal_imported = time.perf_counter()
 system = build_system(representative_design())
 built = time.perf_counter()
 results = system.run(samples={samples}, progress=False)
 assert results.samples == {samples}
 print(json.dumps({{
     "import_s": imported - started,
-    "scipy_signal_import_s": signal_imported - imported,
-    "design_build_load_s": built - signal_imported,
+    "design_build_load_s": built - imported,
     "compile_s": system.compile_s,
     "run_s": time.perf_counter() - built,
 }}), flush=True)
@@ -265,7 +262,6 @@ def test_cold_start(benchmark: Any, system: System, capsys: pytest.CaptureFixtur
     benchmark.pedantic(lambda: runs.append(run_cold(cache)), rounds=COLD_ROUNDS, iterations=1)
     best = min(runs, key=lambda run: run["first_result_s"])
     assert best["compile_s"] < COMPILED_S, f"the loop was compiled, not loaded from disk: {best}"
-    best["without_scipy_signal_s"] = best["first_result_s"] - best["scipy_signal_import_s"]
     benchmark.extra_info.update(best)
     record(
         cold_start_s=best,

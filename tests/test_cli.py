@@ -1,0 +1,75 @@
+"""The `ltvff` command: exit codes, files written, one-line errors without tracebacks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from blocks import Results
+from ltvff.cli import EXIT_BAD_INPUT, EXIT_NUMERICAL, EXIT_OK, main, packaged_scenario
+
+SHORT = ["--set", "sim.t_end=0.05"]
+
+
+def test_run_writes_results_of_the_shipped_scenario(tmp_path, capsys):
+    assert main(["run", *SHORT, "--out", str(tmp_path)]) == EXIT_OK
+    results = Results.load(tmp_path / "results.npz")
+    assert results.samples == 500
+    assert results.metadata["spec"]["sim"]["t_end"] == 0.05
+    assert "samples in" in capsys.readouterr().out
+
+
+def test_python_mode_gives_the_same_results(tmp_path):
+    assert main(["run", *SHORT, "--out", str(tmp_path / "c")]) == EXIT_OK
+    assert main(["run", *SHORT, "--python", "--out", str(tmp_path / "p")]) == EXIT_OK
+    compiled, python = (Results.load(tmp_path / m / "results.npz") for m in "cp")
+    for name in compiled:
+        np.testing.assert_array_equal(compiled[name], python[name])
+
+
+@pytest.mark.parametrize(
+    ("args", "named"),
+    [
+        (["run", "--set", "blocks.ctrl.nume=3"], "blocks.ctrl.nume"),
+        (["run", "--set", "blocks.nope.x=3"], "blocks.nope.x"),
+        (["run", "--set", "sim.Ts=-1"], "sim.Ts"),
+        (["run", "--set", "sim.t_end"], "KEY=VALUE"),
+        (["check", "no/such/spec.toml"], "no/such/spec.toml"),
+        (["blocks", "nosuchtype"], "nosuchtype"),
+    ],
+)
+def test_bad_input_exits_non_zero_naming_the_key(args, named, capsys):
+    assert main(args) == EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert named in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_numerical_failure_keeps_partial_results(tmp_path, capsys):
+    spec = tmp_path / "bad.toml"
+    spec.write_text(
+        'connect = ["one.y -> div.u1", "t.y -> div.u2"]\n'
+        "[sim]\nTs = 1e-3\nt_end = 0.2\n"
+        '[blocks.one]\ntype = "constant"\n'
+        '[blocks.t]\ntype = "ramp"\ninitial = -0.1\n'
+        '[blocks.div]\ntype = "product"\nops = "*/"\n'
+    )
+    assert main(["run", str(spec), "--out", str(tmp_path / "out")]) == EXIT_NUMERICAL
+    err = capsys.readouterr().err
+    assert "div.y" in err and "sample 100" in err and "Traceback" not in err
+    assert Results.load(tmp_path / "out" / "results.npz").samples == 100
+
+
+def test_check_and_blocks(capsys):
+    assert main(["check", str(packaged_scenario())]) == EXIT_OK
+    assert "ok, 4 blocks" in capsys.readouterr().out
+    assert main(["blocks", "sum"]) == EXIT_OK
+    out = capsys.readouterr().out
+    assert "signs: text, default '++'" in out and "inputs: u1[1], u2[1]" in out
+
+
+def test_help_exits_zero(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["--help"])
+    assert info.value.code == 0
+    assert "run" in capsys.readouterr().out
