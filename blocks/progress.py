@@ -13,13 +13,17 @@ if TYPE_CHECKING:
 
 
 class Logger(Protocol):
-    """What a run hands its chunks to: results files, rerun recordings, progress bars."""
+    """What a run hands its chunks to: results files, rerun recordings, progress bars.
+
+    start/finish bracket one call of Simulator.advance (System.run is one such call).
+    """
 
     def start(self, system: System, samples: int) -> None:
         """Called once before the first chunk, with the number of samples to come."""
 
     def chunk(self, t: np.ndarray, signals: dict[str, np.ndarray]) -> None:
-        """Called after each chunk with its time vector and logged signals (copies)."""
+        """Called after each chunk with its time vector and logged signals (read-only arrays,
+        valid after the call: copy only to change them)."""
 
     def finish(self) -> None:
         """Called once when the run ends, normally or not."""

@@ -281,13 +281,14 @@ class Simulator:
             raise self._failed
         if not (isinstance(samples, int | np.integer) and samples >= 0):
             raise BuildError(f"samples must be a non-negative integer, got {samples!r}")
-        loggers = list(loggers)
-        for logger in loggers:
-            logger.start(self.system, int(samples))
+        started: list[Logger] = []
         try:
-            self._advance(int(samples), loggers)
-        finally:
             for logger in loggers:
+                logger.start(self.system, int(samples))
+                started.append(logger)
+            self._advance(int(samples), started)
+        finally:
+            for logger in started:
                 logger.finish()
 
     def advance_to(self, t: float, loggers: Iterable[Logger] = ()) -> None:
@@ -350,6 +351,8 @@ class Simulator:
         if done == 0 or not loggers:
             return
         block = self._log_target(done) if self.keep else self._log_buffer[:done].copy()
+        block = block.view()
+        block.setflags(write=False)  # loggers read; the results store must stay intact
         t = np.arange(self.k, self.k + done) * self.system.Ts
         signals = self._split(block)
         for logger in loggers:
