@@ -1,0 +1,322 @@
+"""The rerun recording, read back from the .rrd: entities, lengths, times, values, styles, views."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun as rr
+
+from blocks import Diagram, LtvffError, Results, SimulationError, System
+from ltvff.recording import BeamPoints, BeamView, RerunRecording
+from tests.study.rrd import Recorded, read_rrd
+
+Ts = 1e-3
+SAMPLES = 10_000  # three chunks of the engine's 4096
+R = np.linspace(0.0, 0.6, 7)  # display positions of the fake shape [m]
+SCALARS = "Scalars:scalars"
+FRAMES = np.arange(0, SAMPLES, 20)  # the samples drawn at 50 Hz with Ts = 1 ms
+
+
+@pytest.fixture(scope="module")
+def system() -> System:
+    """sine -> gain, a vector sine as a fake beam shape, ramps as rigid motion and POI."""
+    d = Diagram("fake_beam")
+    d.add("src", "sine", amplitude=1.0, frequency_hz=3.0)
+    d.add("g", "gain", gain=-2.0)
+    d.add("shape", "sine", amplitude=list(1e-6 * np.sin(np.pi * R / 0.6)), frequency_hz=5.0)
+    d.add("rb", "ramp", slope=0.003)
+    d.add("poi", "ramp", slope=0.06)  # r_p from 0 to 0.6 m over the run
+    d.add("sensors", "constant", value=[1.0, 2.0])
+    d.connect("src.y", "g.u")
+    return d.build(Ts=Ts)
+
+
+@pytest.fixture(scope="module")
+def run(system: System, tmp_path_factory) -> tuple[Results, Recorded, Recorded]:
+    path = tmp_path_factory.mktemp("rec") / "out" / "recording.rrd"
+    beam = BeamView(
+        "shape.y",
+        R,
+        exaggeration=1e4,
+        rigid="rb.y",
+        points=[BeamPoints("g.y", "poi.y", label="POI"), BeamPoints("sensors.y", [0.0, 0.6])],
+        rate_hz=50.0,
+    )
+    results = system.run(samples=SAMPLES, loggers=[RerunRecording(path, beam=beam)])
+    assert [p.name for p in path.parent.iterdir()] == ["recording.rrd"]  # no partial file left
+    return results, read_rrd(path), read_rrd(path, blueprint=True)
+
+
+def nanoseconds(k: np.ndarray) -> np.ndarray:
+    return np.rint(k * Ts * 1e9).astype(np.int64)
+
+
+def test_every_logged_signal_is_a_time_series_with_every_sample(run) -> None:
+    results, recorded, _ = run
+    for name in results:
+        entity = "/signals/" + name.replace(".", "/")
+        np.testing.assert_array_equal(recorded.times[entity], nanoseconds(np.arange(SAMPLES)))
+        values = recorded.values(entity, SCALARS)
+        expected = results[name].reshape(SAMPLES, -1)
+        assert values.shape == expected.shape
+        np.testing.assert_array_equal(values, expected)  # float64 on the wire: exact
+
+
+def test_series_are_named_per_component_and_coloured_distinctly(run) -> None:
+    _, recorded, _ = run
+    assert recorded.static["/signals/g/y"]["SeriesLines:names"] == ["g.y"]
+    shape = recorded.static["/signals/shape/y"]["SeriesLines:names"]
+    assert shape == [f"shape.y[{i}]" for i in range(7)]
+    colours = [
+        c
+        for s in ("src", "g", "shape", "rb", "poi")
+        for c in recorded.static[f"/signals/{s}/y"]["SeriesLines:colors"]
+    ]
+    assert len(colours) == 11 and len(set(colours[:10])) == 10  # the palette has ten colours
+
+
+def test_the_beam_is_drawn_at_the_display_rate_with_exaggerated_deflection(run) -> None:
+    results, recorded, _ = run
+    np.testing.assert_array_equal(recorded.times["/beam/shape"], nanoseconds(FRAMES))
+    strips = recorded.values("/beam/shape", "LineStrips3D:strips")
+    assert strips.shape == (FRAMES.size, 1, 7, 3)  # one strip of 7 points a frame
+    np.testing.assert_allclose(strips[:, 0, :, 0], np.broadcast_to(R, (FRAMES.size, 7)), rtol=1e-7)
+    np.testing.assert_allclose(
+        strips[:, 0, :, 1], 1e4 * results["shape.y"][FRAMES], rtol=1e-6, atol=1e-9
+    )
+    assert np.all(strips[:, 0, :, 2] == 0.0)
+    rest = recorded.static["/beam/rest"]["LineStrips3D:strips"]
+    assert rest == [[[0.0, 0.0, 0.0], [pytest.approx(0.6), 0.0, 0.0]]]
+
+
+def test_points_sit_on_the_beam_without_the_rigid_motion(run) -> None:
+    results, recorded, _ = run
+    poi = recorded.values("/beam/points/POI", "Points3D:positions")
+    assert poi.shape == (FRAMES.size, 1, 3)
+    np.testing.assert_allclose(poi[:, 0, 0], results["poi.y"][FRAMES], rtol=1e-6, atol=1e-7)
+    deflection = 1e4 * (results["g.y"][FRAMES] - results["rb.y"][FRAMES])
+    np.testing.assert_allclose(poi[:, 0, 1], deflection, rtol=1e-6, atol=1e-5)
+    sensors = recorded.values("/beam/points/sensors.y", "Points3D:positions")
+    assert sensors.shape == (FRAMES.size, 2, 3)
+    np.testing.assert_allclose(
+        sensors[:, :, 0], np.broadcast_to([0.0, 0.6], (FRAMES.size, 2)), atol=1e-7
+    )
+    expected = 1e4 * (np.array([1.0, 2.0]) - results["rb.y"][FRAMES, None])
+    np.testing.assert_allclose(sensors[:, :, 1], expected, rtol=1e-6)
+    assert recorded.static["/beam/points/sensors.y"]["Points3D:labels"] == [
+        "sensors.y[0]",
+        "sensors.y[1]",
+    ]
+    assert recorded.static["/beam/points/POI"]["Points3D:labels"] == ["POI"]
+
+
+def test_the_rigid_body_moves_at_true_scale_on_its_track(run) -> None:
+    results, recorded, _ = run
+    body = recorded.values("/rigid/body", "Points3D:positions")
+    np.testing.assert_allclose(body[:, 0, 1], results["rb.y"][FRAMES], rtol=1e-6, atol=1e-9)
+    assert np.all(body[:, 0, [0, 2]] == 0.0)
+    track = np.array(recorded.static["/rigid/track"]["LineStrips3D:strips"][0])
+    np.testing.assert_allclose(track[:, 1], [0.0, results["rb.y"][FRAMES].max()], rtol=1e-6)
+
+
+def view_names(blueprint: Recorded) -> dict[str, str]:
+    """Display name -> kind of each view in a blueprint."""
+    return {
+        values["ViewBlueprint:display_name"][0]: values["ViewBlueprint:class_identifier"][0]
+        for values in blueprint.static.values()
+        if "ViewBlueprint:display_name" in values
+    }
+
+
+def test_the_blueprint_lays_out_plots_and_the_beam_on_sim_time(run) -> None:
+    _, _, blueprint = run
+    assert view_names(blueprint) == {
+        "src": "TimeSeries",
+        "g": "TimeSeries",
+        "shape": "TimeSeries",
+        "rb": "TimeSeries",
+        "poi": "TimeSeries",
+        "sensors": "TimeSeries",
+        "beam: deflection x 10000, rigid motion removed": "3D",
+        "rigid body: rb.y (true scale)": "3D",
+    }
+    assert blueprint.static["/time_panel"]["TimePanelBlueprint:timeline"] == ["sim_time"]
+
+
+def test_chosen_signals_and_panels(system: System, tmp_path: Path) -> None:
+    path = tmp_path / "r.rrd"
+    recording = RerunRecording(
+        path, signals=["g.y", "shape.y"], panels={"errors": ["g.y"], "shapes": ["shape.y"]}
+    )
+    system.run(samples=100, loggers=[recording])
+    recorded = read_rrd(path)
+    assert set(recorded.times) == {"/signals/g/y", "/signals/shape/y"}
+    views = view_names(read_rrd(path, blueprint=True))
+    assert views == {"errors": "TimeSeries", "shapes": "TimeSeries"}
+
+
+def test_the_beam_alone_without_rigid_motion(system: System, tmp_path: Path) -> None:
+    path = tmp_path / "beam.rrd"
+    beam = BeamView("shape.y", R, 1e3, points=[BeamPoints("g.y", "poi.y")], rate_hz=1e6)
+    results = system.run(samples=100, loggers=[RerunRecording(path, signals=[], beam=beam)])
+    recorded = read_rrd(path)
+    assert set(recorded.times) == {"/beam/shape", "/beam/points/g.y"}  # every sample drawn
+    poi = recorded.values("/beam/points/g.y", "Points3D:positions")
+    np.testing.assert_allclose(poi[:, 0, 1], 1e3 * results["g.y"], rtol=1e-6)  # as given
+    views = view_names(read_rrd(path, blueprint=True))
+    assert views == {"beam: deflection x 1000": "3D"}
+
+
+def test_synthetic_chunks_of_scalar_and_vector_signals(system: System, tmp_path: Path) -> None:
+    path = tmp_path / "synthetic.rrd"
+    recording = RerunRecording(path, signals=["src.y", "shape.y"])
+    recording.start(system, 300)
+    rng = np.random.default_rng(0)
+    sent = []
+    for first in (0, 100, 200):  # chunks as the engine hands them: (n,) and (n, width) views
+        block = rng.standard_normal((100, 8))
+        t = np.arange(first, first + 100) * Ts
+        recording.chunk(t, {"src.y": block[:, 0], "shape.y": block[:, 1:]})
+        sent.append(block)
+    recording.finish()
+    recording.finish()  # a second finish does nothing
+    recorded = read_rrd(path)
+    block = np.concatenate(sent)
+    np.testing.assert_array_equal(recorded.values("/signals/src/y", SCALARS)[:, 0], block[:, 0])
+    np.testing.assert_array_equal(recorded.values("/signals/shape/y", SCALARS), block[:, 1:])
+    np.testing.assert_array_equal(recorded.times["/signals/src/y"], nanoseconds(np.arange(300)))
+
+
+def test_two_recordings_of_one_run_coexist(system: System, tmp_path: Path) -> None:
+    first, second = tmp_path / "a.rrd", tmp_path / "b.rrd"
+    loggers = [RerunRecording(first, signals=["src.y"]), RerunRecording(second, signals=["g.y"])]
+    system.run(samples=500, loggers=loggers)
+    assert set(read_rrd(first).times) == {"/signals/src/y"}
+    assert set(read_rrd(second).times) == {"/signals/g/y"}
+    assert len(read_rrd(second).times["/signals/g/y"]) == 500
+
+
+def test_a_failed_run_keeps_what_it_recorded(tmp_path: Path) -> None:
+    d = Diagram("diverging")
+    d.add("one", "constant", value=1.0)
+    d.add("x", "ramp", slope=1.0, initial=-0.5)  # zero at t = 0.5 s: 1 / x is infinite there
+    d.add("q", "product", ops="*/")
+    d.connect("one.y", "q.u1")
+    d.connect("x.y", "q.u2")
+    path = tmp_path / "r.rrd"
+    with pytest.raises(SimulationError):
+        d.build(Ts=Ts).run(t_end=1.0, loggers=[RerunRecording(path, signals=["q.y"])])
+    assert len(read_rrd(path).times["/signals/q/y"]) == 500
+
+
+def beam(**changes) -> BeamView:
+    return BeamView(**({"shape": "shape.y", "positions": R, "exaggeration": 1e4} | changes))
+
+
+@pytest.mark.parametrize(
+    ("options", "key"),
+    [
+        ({"signals": ["nope.y"]}, "signals"),
+        ({"signals": ["shape.y"], "panels": {"errors": ["shape.y", "rb.y"]}}, "panels.errors"),
+        ({"beam": beam(shape="nope.y")}, "beam.shape"),
+        ({"beam": beam(positions=R[:-1])}, "beam.positions"),
+        ({"beam": beam(exaggeration=0.0)}, "beam.exaggeration"),
+        ({"beam": beam(rate_hz=-1.0)}, "beam.rate_hz"),
+        ({"beam": beam(rigid="shape.y")}, "beam.rigid"),
+        ({"beam": beam(points=[BeamPoints("sensors.y", [0.1])])}, "beam.points[0].positions"),
+        ({"beam": beam(points=[BeamPoints("g.y", "shape.y")])}, "beam.points[0].positions"),
+        ({"beam": beam(points=[BeamPoints("no.y", "poi.y")])}, "beam.points[0].signal"),
+    ],
+)
+def test_bad_configurations_are_named_before_the_run(
+    system: System, tmp_path: Path, options: dict, key: str
+) -> None:
+    with pytest.raises(LtvffError) as info:
+        system.run(samples=10, loggers=[RerunRecording(tmp_path / "r.rrd", **options)])
+    assert info.value.key == key
+    assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+def test_outputs_must_be_given_once_and_a_recording_records_one_run(
+    system: System, tmp_path: Path
+) -> None:
+    with pytest.raises(LtvffError) as info:
+        RerunRecording()
+    assert info.value.key == "path"
+    with pytest.raises(LtvffError) as info:
+        RerunRecording(spawn=True, connect="rerun+http://127.0.0.1:9876/proxy")
+    assert info.value.key == "connect"
+    recording = RerunRecording(tmp_path / "r.rrd")
+    system.run(samples=10, loggers=[recording])
+    with pytest.raises(LtvffError, match="one run"):
+        system.run(samples=10, loggers=[recording])
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def proxy(tmp_path: Path) -> Iterator[tuple[int, Path]]:
+    """A rerun gRPC proxy on a free port saving what it receives (stands in for a viewer)."""
+    executable = shutil.which("rerun")
+    if executable is None:
+        pytest.skip("the rerun command is not installed")
+    port, saved = free_port(), tmp_path / "received.rrd"
+    server = subprocess.Popen(  # a session of its own: `rerun` is a wrapper around the binary
+        [executable, "--serve-grpc", "--port", str(port), "--save", str(saved)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.1)
+        yield port, saved
+    finally:
+        os.killpg(server.pid, signal.SIGTERM)  # the wrapper and the binary it started
+        server.wait(timeout=10)
+
+
+def received_rows(saved: Path, entity: str, expected: int) -> int:
+    """Rows of `entity` the proxy has saved, waiting (up to 20 s) for `expected` of them."""
+    deadline, rows = time.monotonic() + 20, 0
+    while time.monotonic() < deadline and rows < expected:
+        time.sleep(0.2)
+        if saved.exists():
+            rows = len(read_rrd(saved).times.get(entity, []))
+    return rows
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")
+def test_connect_streams_to_a_running_viewer(system: System, proxy) -> None:
+    port, saved = proxy
+    recording = RerunRecording(connect=f"rerun+http://127.0.0.1:{port}/proxy", signals=["src.y"])
+    system.run(samples=5000, loggers=[recording])
+    assert received_rows(saved, "/signals/src/y", 5000) == 5000
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")
+def test_spawn_starts_a_viewer_and_streams_to_it(system: System, proxy, monkeypatch) -> None:
+    port, saved = proxy
+    spawned = []
+    # the proxy stands in for the viewer that spawn would start
+    monkeypatch.setattr(rr.RecordingStream, "spawn", lambda self, **kw: spawned.append(kw))
+    system.run(samples=2000, loggers=[RerunRecording(spawn=True, spawn_port=port, signals=["g.y"])])
+    assert spawned == [{"port": port, "connect": False}]
+    assert received_rows(saved, "/signals/g/y", 2000) == 2000
