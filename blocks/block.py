@@ -94,9 +94,12 @@ class Block:
     def check(self) -> None:
         """Cross-parameter validation; raise BuildError(message, parameter) on bad values."""
 
-    def check_wiring(self, wiring: Wiring) -> None:
-        """Build-time check against the rest of the diagram (e.g. the trajectory that drives an
-        input, via wiring.source(port)); raise BuildError, or warn. Default: nothing."""
+    def bind(self, wiring: Wiring) -> Block:
+        """The block as it runs in one diagram, seen at build: check it against the rest (the
+        trajectory driving an input, via wiring.source(port); raise BuildError, or warn) and
+        return it, or a copy that knows its drivers when its kernels depend on them.
+        Default: itself."""
+        return self
 
     def input_widths(self) -> dict[str, int]:
         """Input ports and their widths."""
@@ -133,11 +136,6 @@ class Block:
             for name, value in self.parameters.items()
             if self.declared_params()[name].kind in ("number", "integer", "bool")
         }
-
-    def wired_kernel_params(self, dt: float, wiring: Wiring) -> dict[str, np.ndarray]:
-        """kernel_params of a block whose arrays depend on what drives it (e.g. a feedforward
-        that integrates the analytic reference of its driving setpoint); default kernel_params."""
-        return self.kernel_params(dt)
 
     def kernels(self) -> tuple[Callable[..., None], Callable[..., None] | None]:
         """The output and update kernels as numba dispatchers (update None when stateless)."""

@@ -88,12 +88,9 @@ class System:
         calls = output_calls(flat)
         self._flat = flat
         self.t_end = t_end
-        for path, block in flat.blocks.items():
-            try:
-                block.check_wiring(self.wiring(path))
-            except LtvffError as exc:
-                raise exc.at(path) from None
-        self.blocks: Mapping[str, Block] = MappingProxyType(dict(flat.blocks))
+        self.blocks: Mapping[str, Block] = MappingProxyType(
+            {path: self._bind(path, block) for path, block in flat.blocks.items()}
+        )
         self._layouts, self._params, self._x0 = self._lay_out(flat)
         self.signals: Mapping[str, slice] = MappingProxyType(self._signal_slices())
         self.states: Mapping[str, slice] = MappingProxyType(
@@ -111,6 +108,15 @@ class System:
         self.simulator().advance(0)  # compile now (or load from cache), not in the first run
         self.compile_s = time.perf_counter() - compiling
 
+    def _bind(self, path: str, block: Block) -> Block:
+        try:
+            bound = block.bind(self.wiring(path))
+        except LtvffError as exc:
+            raise exc.at(path) from None
+        if not isinstance(bound, type(block)):
+            raise BuildError(f"bind() must return a {type(block).__name__}, got {bound!r}", path)
+        return bound
+
     def wiring(self, path: str) -> Wiring:
         """What block `path` may look at in this diagram (its drivers, Ts, t_end)."""
         return Wiring(self._flat, path, self.Ts, self.t_end)
@@ -120,15 +126,15 @@ class System:
     def _lay_out(self, flat: FlatDiagram) -> tuple[list[BlockLayout], list[np.ndarray], np.ndarray]:
         out_offset: dict[tuple[str, str], tuple[int, int]] = {}
         position = 0
-        for path, block in flat.blocks.items():
+        for path, block in self.blocks.items():
             for port, width in block.output_widths().items():
                 out_offset[(path, port)] = (position, position + width)
                 position += width
         layouts, params, states = [], [], []
         state_position = 0
-        for path, block in flat.blocks.items():
+        for path, block in self.blocks.items():
             try:
-                arrays = block.wired_kernel_params(block.rate * self.Ts, self.wiring(path))
+                arrays = block.kernel_params(block.rate * self.Ts)
                 output_kernel, update_kernel = block.kernels()
                 x0 = np.asarray(block.initial_state(), dtype=np.float64).ravel()
             except LtvffError as exc:
@@ -411,10 +417,9 @@ class Simulator:
         layout = next(b for b in self.system._layouts if b.path == path)
         block = self.system.blocks[path]
         try:
-            changed = block.with_values(**{param: value})
-            arrays = changed.wired_kernel_params(
-                changed.rate * self.system.Ts, self.system.wiring(path)
-            )
+            changed = self.system._flat.blocks[path].with_values(**{param: value})
+            changed = changed.bind(self.system.wiring(path))
+            arrays = changed.kernel_params(changed.rate * self.system.Ts)
         except LtvffError as exc:
             raise exc.at(path) from None
         if (changed.input_widths(), changed.output_widths(), changed.n_states()) != (

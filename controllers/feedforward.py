@@ -1,15 +1,19 @@
 """Feedforward laws of MODEL.md section 4 and their feasibility checks (section 5).
 
-The per-sample parts are numba kernels on scalars, free of Python objects: the static compliance
-from its coefficient array, the reference from a setpoint phase table, the POI from
-controllers.poi. The LTV inverses are 2-state ODEs x' = f(t, x) driven by y_d'', integrated by
-fixed-step RK4 with substeps per sample (MODEL.md 6b); everything they read at a stage time is in
-one LTVInverse namedtuple, which kernels can also build from their parameter arrays.
+The per-sample parts are numba kernels on scalars: the static compliance from its coefficient
+array, the reference from a setpoint phase table (controllers.setpoint.phase_state), the POI from
+an njit evaluator poi(t, poi_params) -> (r_p, r_p', r_p'') (controllers.poi). The LTV inverses are
+2-state ODEs x' = f(t, x) driven by y_d'', integrated by fixed-step RK4 with substeps per sample
+(MODEL.md 6b); the numbers they read at a stage time are in one LTVInverse namedtuple, which
+kernels can also build from their parameter arrays, and their functions are built around the POI
+evaluator (ltv_functions; the module-level ltv_* are those of the paper's cosine POI). Being
+closures, these compile once per process; inside a diagram they are part of its cached loop.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import cache
 from typing import NamedTuple
 
 import numba
@@ -17,7 +21,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import brentq, minimize_scalar
 
-from controllers.poi import OMEGA, R0, chain_rule, poi_cosine_values, poi_position
+from controllers.poi import OMEGA, R0, PoiEvaluator, chain_rule, poi_cosine_at, poi_position
+from controllers.setpoint import PhaseTable, phase_state
 from plants.compliance import StaticCompliance, compliance_model
 from plants.modes import beam_modes
 from plants.parameters import BeamParameters
@@ -45,26 +50,6 @@ def eval_compliance(coeffs: FloatArray, r: float) -> tuple[float, float, float]:
         c_r = c_r * r + c
         c = c * r + coeffs[k]
     return c, c_r, c_rr
-
-
-@numba.njit(cache=True, error_model="numpy")
-def phase_state(
-    t: float, times: FloatArray, states: FloatArray, snaps: FloatArray
-) -> tuple[float, float, float, float, float]:
-    """y_d, y_d', y_d'', y_d''', snap at t from a setpoint phase table (setpoint.evaluate_phase).
-
-    Same table and conventions as controllers.setpoint.evaluate_phase: constant-snap phases from
-    times[k] in state states[k] = [p, v, a, j]; before times[0] the first state with zero snap.
-    """
-    clipped = min(max(t, times[0]), times[-1])
-    k = np.searchsorted(times, clipped, side="right") - 1
-    s = 0.0 if t < times[0] else snaps[k]
-    dt = clipped - times[k]
-    p0, v0, a0, j0 = states[k, 0], states[k, 1], states[k, 2], states[k, 3]
-    p = p0 + dt * (v0 + dt * (a0 / 2.0 + dt * (j0 / 6.0 + dt * s / 24.0)))
-    v = v0 + dt * (a0 + dt * (j0 / 2.0 + dt * s / 6.0))
-    a = a0 + dt * (j0 + dt * s / 2.0)
-    return p, v, a, j0 + dt * s, s
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -151,8 +136,7 @@ class LTVInverse(NamedTuple):
     omega_s: float
     zeta_s: float
     compliance: FloatArray
-    poi_r0: float
-    poi_w: float
+    poi_params: FloatArray
     phase_times: FloatArray
     phase_states: FloatArray
     phase_snaps: FloatArray
@@ -161,13 +145,15 @@ class LTVInverse(NamedTuple):
 def make_ltv_inverse(
     law: int,
     params: BeamParameters,
-    phase_table: tuple[FloatArray, FloatArray, FloatArray],
+    phase_table: PhaseTable,
     omega_s: float | None = None,
     zeta_s: float = 0.15,
-    r0: float = R0,
-    w: float = OMEGA,
+    poi_params: ArrayLike = (R0, OMEGA),
 ) -> LTVInverse:
-    """The LTVInverse of one law for a beam and a setpoint phase table; omega_s None: omega_1."""
+    """The LTVInverse of one law for a beam, a setpoint phase table and POI parameters.
+
+    Defaults: omega_s the beam's first mode, poi_params [r0, w] of the paper's cosine POI.
+    """
     if law not in (COMPLIANCE_INVERSE, RESONANT, RESONANT_PRINTED_K1):
         raise ValueError(f"unknown LTV feedforward law {law!r}")
     if omega_s is None:
@@ -179,72 +165,107 @@ def make_ltv_inverse(
         float(omega_s),
         float(zeta_s),
         compliance_coefficients(compliance_model(params)),
-        float(r0),
-        float(w),
+        np.array(poi_params, dtype=np.float64).ravel(),
         times,
         states,
         snaps,
     )
 
 
-@numba.njit(cache=True, error_model="numpy")
-def ltv_signals(inv: LTVInverse, t: float) -> tuple[float, float, float, float]:
-    """y_d''(t), C(t), C'(t), C''(t): reference and compliance along the POI at time t."""
-    ydd = phase_state(t, inv.phase_times, inv.phase_states, inv.phase_snaps)[2]
-    r, rd, rdd = poi_cosine_values(t, inv.poi_r0, inv.poi_w)
-    C, C_r, C_rr = eval_compliance(inv.compliance, r)
-    Cd, Cdd = chain_rule(C_r, C_rr, rd, rdd)
-    return ydd, C, Cd, Cdd
+class LTVFunctions(NamedTuple):
+    """The njit functions of the LTV inverses, built around one POI evaluator (ltv_functions)."""
+
+    signals: Callable[[LTVInverse, float], tuple[float, float, float, float]]
+    derivative: Callable[[LTVInverse, float, float, float], tuple[float, float]]
+    output: Callable[[LTVInverse, float, FloatArray], float]
+    rk4_step: Callable[[LTVInverse, FloatArray, float, float, int], None]
+    samples: Callable[[LTVInverse, float, float, int, int], FloatArray]
 
 
-@numba.njit(cache=True, error_model="numpy")
-def ltv_derivative(inv: LTVInverse, t: float, x0: float, x1: float) -> tuple[float, float]:
-    """x' of the law's 2-state LTV inverse at time t and state (x0, x1)."""
-    ydd, C, Cd, Cdd = ltv_signals(inv, t)
-    if inv.law == COMPLIANCE_INVERSE:
-        return compliance_inverse_rhs(x0, x1, ydd, C, Cd, Cdd, inv.mass)
-    printed = inv.law == RESONANT_PRINTED_K1
-    return resonant_rhs(x0, x1, ydd, C, Cd, Cdd, inv.mass, inv.omega_s, inv.zeta_s, printed)
+@cache
+def ltv_functions(poi: PoiEvaluator) -> LTVFunctions:
+    """The LTV inverse's signals, derivative, output, RK4 step and sample loop for one POI.
+
+    They call `poi` as a constant, which a diagram's loop compiles in (and can cache); a
+    function passed as an argument would be a run-time pointer, which numba cannot cache.
+    """
+
+    @numba.njit(error_model="numpy")
+    def signals(inv: LTVInverse, t: float) -> tuple[float, float, float, float]:
+        """y_d''(t), C(t), C'(t), C''(t): reference and compliance along the POI at time t."""
+        ydd = phase_state(t, inv.phase_times, inv.phase_states, inv.phase_snaps)[2]
+        r, rd, rdd = poi(t, inv.poi_params)
+        C, C_r, C_rr = eval_compliance(inv.compliance, r)
+        Cd, Cdd = chain_rule(C_r, C_rr, rd, rdd)
+        return ydd, C, Cd, Cdd
+
+    @numba.njit(error_model="numpy")
+    def rates(
+        inv: LTVInverse, signal: tuple[float, float, float, float], x0: float, x1: float
+    ) -> tuple[float, float]:
+        """x' of the law's 2-state LTV inverse in state (x0, x1), given signals() at that time."""
+        ydd, C, Cd, Cdd = signal
+        if inv.law == COMPLIANCE_INVERSE:
+            return compliance_inverse_rhs(x0, x1, ydd, C, Cd, Cdd, inv.mass)
+        printed = inv.law == RESONANT_PRINTED_K1
+        return resonant_rhs(x0, x1, ydd, C, Cd, Cdd, inv.mass, inv.omega_s, inv.zeta_s, printed)
+
+    @numba.njit(error_model="numpy")
+    def derivative(inv: LTVInverse, t: float, x0: float, x1: float) -> tuple[float, float]:
+        """x' of the law's 2-state LTV inverse at time t and state (x0, x1)."""
+        return rates(inv, signals(inv, t), x0, x1)
+
+    @numba.njit(error_model="numpy")
+    def output(inv: LTVInverse, t: float, x: FloatArray) -> float:
+        """The feedforward force u(t) from the inverse's state x at time t."""
+        if inv.law == COMPLIANCE_INVERSE:
+            return x[0]
+        ydd, C, Cd, Cdd = signals(inv, t)
+        printed = inv.law == RESONANT_PRINTED_K1
+        w, z = inv.omega_s, inv.zeta_s
+        return resonant_output(x[0], x[1], ydd, C, Cd, Cdd, inv.mass, w, z, printed)
+
+    @numba.njit(error_model="numpy")
+    def rk4_step(inv: LTVInverse, x: FloatArray, t: float, Ts: float, substeps: int) -> None:
+        """Advance the state x in place from t to t + Ts by `substeps` classical RK4 steps.
+
+        The signals are evaluated once per distinct stage time (start, middle, end of a step;
+        one step's end is the next one's start): 2 substeps + 1 evaluations instead of 4.
+        """
+        h = Ts / substeps
+        x0, x1 = x[0], x[1]
+        start = signals(inv, t)
+        for i in range(substeps):
+            ti = t + i * h
+            middle = signals(inv, ti + h / 2.0)
+            end = signals(inv, ti + h)
+            a0, a1 = rates(inv, start, x0, x1)
+            b0, b1 = rates(inv, middle, x0 + h / 2.0 * a0, x1 + h / 2.0 * a1)
+            c0, c1 = rates(inv, middle, x0 + h / 2.0 * b0, x1 + h / 2.0 * b1)
+            d0, d1 = rates(inv, end, x0 + h * c0, x1 + h * c1)
+            x0 += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+            x1 += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+            start = end
+        x[0], x[1] = x0, x1
+
+    @numba.njit(error_model="numpy")
+    def samples(inv: LTVInverse, t0: float, Ts: float, n: int, substeps: int) -> FloatArray:
+        """u at t0 + k Ts, k < n, from rest at t0: the per-sample loop a feedforward block runs."""
+        x = np.zeros(2)
+        u = np.empty(n)
+        for k in range(n):
+            t = t0 + k * Ts
+            u[k] = output(inv, t, x)
+            rk4_step(inv, x, t, Ts, substeps)
+        return u
+
+    return LTVFunctions(signals, derivative, output, rk4_step, samples)
 
 
-@numba.njit(cache=True, error_model="numpy")
-def ltv_output(inv: LTVInverse, t: float, x: FloatArray) -> float:
-    """The feedforward force u(t) from the inverse's state x at time t."""
-    if inv.law == COMPLIANCE_INVERSE:
-        return x[0]
-    ydd, C, Cd, Cdd = ltv_signals(inv, t)
-    printed = inv.law == RESONANT_PRINTED_K1
-    return resonant_output(x[0], x[1], ydd, C, Cd, Cdd, inv.mass, inv.omega_s, inv.zeta_s, printed)
-
-
-@numba.njit(cache=True, error_model="numpy")
-def ltv_rk4_step(inv: LTVInverse, x: FloatArray, t: float, Ts: float, substeps: int = 4) -> None:
-    """Advance the state x in place from t to t + Ts by `substeps` classical RK4 steps."""
-    h = Ts / substeps
-    x0, x1 = x[0], x[1]
-    for i in range(substeps):
-        ti = t + i * h
-        a0, a1 = ltv_derivative(inv, ti, x0, x1)
-        b0, b1 = ltv_derivative(inv, ti + h / 2.0, x0 + h / 2.0 * a0, x1 + h / 2.0 * a1)
-        c0, c1 = ltv_derivative(inv, ti + h / 2.0, x0 + h / 2.0 * b0, x1 + h / 2.0 * b1)
-        d0, d1 = ltv_derivative(inv, ti + h, x0 + h * c0, x1 + h * c1)
-        x0 += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
-        x1 += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-    x[0], x[1] = x0, x1
-
-
-@numba.njit(cache=True, error_model="numpy")
-def ltv_feedforward_samples(
-    inv: LTVInverse, t0: float, Ts: float, n: int, substeps: int = 4
-) -> FloatArray:
-    """u at t0 + k Ts, k < n, from rest at t0: the per-sample loop a feedforward block runs."""
-    x = np.zeros(2)
-    u = np.empty(n)
-    for k in range(n):
-        t = t0 + k * Ts
-        u[k] = ltv_output(inv, t, x)
-        ltv_rk4_step(inv, x, t, Ts, substeps)
-    return u
+# The LTV inverse's functions for the paper's cosine POI (poi_params = [r0, w]).
+ltv_signals, ltv_derivative, ltv_output, ltv_rk4_step, ltv_feedforward_samples = ltv_functions(
+    poi_cosine_at
+)
 
 
 def _scalar(f: Trajectory) -> Callable[[float], float]:

@@ -44,13 +44,19 @@ class LoopMargins:
     modulus_margin_hz: float
 
 
-def discrete_plant(
-    params: BeamParameters, n_modes: int, r_p: float, Ts: float
-) -> DiscreteStateSpace:
-    """Exact ZOH discretisation at Ts of the frozen-POI modal plant u -> y(r_p)."""
-    plant = modal_state_space(params, n_modes, r_p)
+def discrete_plants(
+    params: BeamParameters, n_modes: int, positions: Iterable[float], Ts: float
+) -> list[DiscreteStateSpace]:
+    """Exact ZOH discretisations at Ts of the frozen-POI modal plants u -> y(r_p), one per r_p.
+
+    Only the output row depends on r_p, so A and B are discretised once (the costly expm).
+    """
+    r = [float(value) for value in positions]
+    if not r:
+        return []
+    plant = modal_state_space(params, n_modes, r[0], r[1:])
     A, B, C, D, _ = scipy.signal.cont2discrete((plant.A, plant.B, plant.C, plant.D), Ts, "zoh")
-    return DiscreteStateSpace(A, B, C, D)
+    return [DiscreteStateSpace(A, B, C[i : i + 1], D[i : i + 1]) for i in range(len(r))]
 
 
 def closed_loop_matrix(plant: DiscreteStateSpace, controller: DiscreteStateSpace) -> FloatArray:
@@ -166,9 +172,10 @@ def loop_margins(
 ) -> list[LoopMargins]:
     """LoopMargins of the sampled loop with the plant frozen at each r_p in positions."""
     omega = frequency_grid(Ts, f_min_hz, n_points)
+    r = [float(value) for value in positions]
+    plants = discrete_plants(params, n_modes, r, Ts)
     return [
-        margins_at(discrete_plant(params, n_modes, r_p, Ts), controller, Ts, float(r_p), omega)
-        for r_p in positions
+        margins_at(plant, controller, Ts, r_p, omega) for r_p, plant in zip(r, plants, strict=True)
     ]
 
 
@@ -180,8 +187,10 @@ def unstable_positions(
     n_modes: int = 5,
 ) -> list[float]:
     """The r_p values whose frozen sampled closed loop has an eigenvalue on or outside |z| = 1."""
+    r = [float(value) for value in positions]
+    plants = discrete_plants(params, n_modes, r, Ts)
     return [
-        float(r_p)
-        for r_p in positions
-        if spectral_radius(discrete_plant(params, n_modes, r_p, Ts), controller) >= 1.0
+        r_p
+        for r_p, plant in zip(r, plants, strict=True)
+        if spectral_radius(plant, controller) >= 1.0
     ]

@@ -1,12 +1,15 @@
 """The moving point of interest r_p(t) and the compliance seen there, C(t) = C(r_p(t)).
 
 The paper's POI (eq. 23, MODEL.md section 3) is r_p(t) = r0 (1 - cos(w t)). The njit forms run
-inside kernels (per RK4 stage); the NumPy forms, the same code, serve checks and tests.
+inside kernels (per RK4 stage); the NumPy forms, the same code, serve checks and tests. Kernels
+that need the POI at times of their own take a PoiEvaluator: an njit function
+poi(t, poi_params) -> (r_p, r_p', r_p''), with its parameters in a float array.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numba
 import numpy as np
@@ -15,6 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 from plants.compliance import StaticCompliance
 
 FloatArray = NDArray[np.float64]
+PoiEvaluator = Callable[[float, FloatArray], tuple[float, float, float]]
 
 R0 = 0.1
 OMEGA = 12.5 * math.pi
@@ -25,6 +29,12 @@ def poi_cosine_values(t: float, r0: float, w: float) -> tuple[float, float, floa
     """r_p, r_p' and r_p'' of r_p(t) = r0 (1 - cos(w t)), allocation-free for kernels."""
     c, s = np.cos(w * t), np.sin(w * t)
     return r0 * (1.0 - c), r0 * w * s, r0 * w * w * c
+
+
+@numba.njit(cache=True, error_model="numpy")
+def poi_cosine_at(t: float, params: FloatArray) -> tuple[float, float, float]:
+    """The cosine POI as a PoiEvaluator: params = [r0, w]."""
+    return poi_cosine_values(t, params[0], params[1])
 
 
 @numba.njit(cache=True, error_model="numpy")

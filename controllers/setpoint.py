@@ -26,6 +26,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import cached_property
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -48,33 +49,55 @@ _NEGLIGIBLE = 1e-12
 _NEWTON_ITERATIONS = 100
 
 
-def _advance(
-    states: ArrayLike, snaps: ArrayLike, dt: ArrayLike
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+@numba.njit(cache=True, error_model="numpy")
+def advance_state(
+    p0: float, v0: float, a0: float, j0: float, snap: float, dt: float
+) -> tuple[float, float, float, float]:
     """Position, velocity, acceleration and jerk after dt from [p, v, a, j] at constant snap."""
-    states = np.asarray(states, dtype=float)
-    p0, v0, a0, j0 = states[..., 0], states[..., 1], states[..., 2], states[..., 3]
-    p = p0 + dt * (v0 + dt * (a0 / 2.0 + dt * (j0 / 6.0 + dt * snaps / 24.0)))
-    v = v0 + dt * (a0 + dt * (j0 / 2.0 + dt * snaps / 6.0))
-    a = a0 + dt * (j0 + dt * snaps / 2.0)
-    return p, v, a, j0 + dt * snaps
+    p = p0 + dt * (v0 + dt * (a0 / 2.0 + dt * (j0 / 6.0 + dt * snap / 24.0)))
+    v = v0 + dt * (a0 + dt * (j0 / 2.0 + dt * snap / 6.0))
+    a = a0 + dt * (j0 + dt * snap / 2.0)
+    return p, v, a, j0 + dt * snap
+
+
+@numba.njit(cache=True, error_model="numpy")
+def phase_state(
+    t: float, times: FloatArray, states: FloatArray, snaps: FloatArray
+) -> tuple[float, float, float, float, float]:
+    """[p, v, a, j, snap] at time t from a table of constant-snap phases (kernels call this).
+
+    Row k of the table is a phase starting at times[k] (non-decreasing) in state
+    states[k] = [p, v, a, j] with snap snaps[k]; the last row is the final rest state.
+    Before the first start the first state holds, with zero snap; snap is right-continuous.
+    """
+    clipped = min(max(t, times[0]), times[-1])
+    k = np.searchsorted(times, clipped, side="right") - 1
+    snap = 0.0 if t < times[0] else snaps[k]
+    p, v, a, j = advance_state(
+        states[k, 0], states[k, 1], states[k, 2], states[k, 3], snap, clipped - times[k]
+    )
+    return p, v, a, j, snap
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _evaluate_into(
+    t: FloatArray, times: FloatArray, states: FloatArray, snaps: FloatArray, out: FloatArray
+) -> None:
+    """out[:, i] = phase_state(t[i]) for a 1-D array of times."""
+    for i in range(t.shape[0]):
+        out[0, i], out[1, i], out[2, i], out[3, i], out[4, i] = phase_state(
+            t[i], times, states, snaps
+        )
 
 
 def evaluate_phase(
     t: ArrayLike, phase_start_times: FloatArray, start_states: FloatArray, snaps: FloatArray
 ) -> FloatArray:
-    """[p, v, a, j, snap] at times t, shape (5, *t.shape), from a table of constant-snap phases.
-
-    Row k of the table is a phase starting at phase_start_times[k] (non-decreasing) in state
-    start_states[k] = [p, v, a, j] with snap snaps[k]; the last row is the final rest state.
-    Before the first start the first state holds, with zero snap; snap is right-continuous.
-    """
+    """[p, v, a, j, snap] at times t, shape (5, *t.shape): phase_state at every time."""
     t = np.asarray(t, dtype=float)
-    clipped = np.clip(t, phase_start_times[0], phase_start_times[-1])
-    index = np.searchsorted(phase_start_times, clipped, side="right") - 1
-    snap = np.where(t < phase_start_times[0], 0.0, snaps[index])
-    p, v, a, j = _advance(start_states[index], snap, clipped - phase_start_times[index])
-    return np.stack([p, v, a, j, snap])
+    out = np.empty((5, t.size))
+    _evaluate_into(t.ravel(), phase_start_times, start_states, snaps, out)
+    return out.reshape((5, *t.shape))
 
 
 class _PhaseTableEvaluator:
@@ -147,7 +170,7 @@ class SnapProfile(_PhaseTableEvaluator):
         snaps = np.append(_PHASE_SIGNS * self.s, 0.0)
         states = np.zeros((durations.size + 1, 4))
         for k, dt in enumerate(durations[:-1]):
-            states[k + 1] = np.array(_advance(states[k], snaps[k], dt)) * _EXACT_ZEROS[k + 1]
+            states[k + 1] = np.array(advance_state(*states[k], snaps[k], dt)) * _EXACT_ZEROS[k + 1]
         # The end state is rest at the target by construction; integration matches it to rounding.
         states[-1] = (self.distance, 0.0, 0.0, 0.0)
         starts = self.t0 + self.phase_offsets

@@ -292,10 +292,11 @@ class NeedsRamp(Block):
     type_name = ""
     inputs = {"u": 1}
 
-    def check_wiring(self, wiring):
+    def bind(self, wiring):
         source, port = wiring.source("u")
         if source.type_name != "ramp" or float(source.slope) * (wiring.t_end or 0) > 1:
             raise BuildError(f"must be driven by a slow ramp, got {source.type_name}.{port}", "u")
+        return self
 
     @staticmethod
     @numba.njit

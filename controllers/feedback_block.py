@@ -1,0 +1,164 @@
+"""The feedback block: PID with lead and second-order low-pass, Tustin at the block's rate.
+
+Set by loop shaping around a crossover (controllers.pid.loop_shaped_pid, MODEL.md 8) or by
+explicit parallel gains. At build it warns when the loop it closes around a beam plant of the
+diagram is unstable with the POI frozen at some r_p on its path (controllers.margins): a few
+positions only, so the check stays cheap enough for every build.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from blocks import Block, BuildError, Param, kernel, register
+from blocks.kernels import assign
+from blocks.schedule import Wiring
+from controllers.block_params import TABLE_I, optional_param, optional_value
+from controllers.margins import unstable_positions
+from controllers.pid import DiscreteStateSpace, PIDGains, loop_shaped_pid, transfer_function, tustin
+from controllers.poi_blocks import PoiSource
+from plants.parameters import BeamParameters
+
+EXPLICIT = ("kp", "ki", "kd", "derivative_pole", "lowpass")
+BEAM_PLANTS = ("modal_beam", "fd_beam")
+BEAM_PARAMETERS = ("L", "A", "rho", "E", "I", "c_d")
+CHECK_MODES = 5  # modes of the frozen model of a plant that declares no n_modes (FD)
+FROZEN_POSITIONS = 5  # r_p values checked, spread over the POI's range
+RANGE_SAMPLES = 401  # samples of a POI trajectory to find its range
+
+
+class LoopStabilityWarning(UserWarning):
+    """The feedback loop is unstable with the plant frozen at some POI position."""
+
+
+@register
+class PID(Block):
+    """u = C(z) e: PID with lead and low-pass (controllers.pid), Tustin at the block's rate.
+
+    Explicit gains (all of kp, ki, kd, derivative_pole, lowpass) replace the loop shaping.
+    """
+
+    type_name = "pid"
+    crossover_hz = Param(100.0, "loop shaping: crossover frequency [Hz]")
+    lead_ratio = Param(3.0, "loop shaping: lead zero at crossover/ratio, pole at crossover*ratio")
+    integrator_ratio = Param(10.0, "loop shaping: integrator zero at crossover/ratio")
+    lowpass_ratio = Param(6.0, "loop shaping: low-pass at crossover*ratio")
+    lowpass_damping = Param(0.7, "damping of the second-order low-pass")
+    mass = Param(TABLE_I.mass, "loop shaping: rigid-body mass, for unit loop gain at crossover")
+    kp = optional_param("explicit proportional gain [N/m]; empty: loop shaping")
+    ki = optional_param("explicit integral gain [N/(m s)]; empty: loop shaping")
+    kd = optional_param("explicit derivative gain [N s/m]; empty: loop shaping")
+    derivative_pole = optional_param("explicit derivative filter pole [rad/s]; empty: loop shaping")
+    lowpass = optional_param("explicit low-pass frequency [rad/s]; empty: loop shaping")
+    prewarp_hz = optional_param("Tustin prewarped to be exact at this frequency [Hz]; empty: none")
+    inputs = {"e": 1}
+    outputs = {"u": 1}
+    feedthrough = {"u": ("e",)}  # the bilinear map of a strictly proper C(s) has D != 0
+
+    def gains(self) -> PIDGains:
+        """The parallel gains: explicit, or from the loop-shaping parameters."""
+        explicit = {name: optional_value(self, name) for name in EXPLICIT}
+        missing = [name for name, value in explicit.items() if value is None]
+        if 0 < len(missing) < len(EXPLICIT):
+            raise BuildError(
+                f"explicit gains need all of {', '.join(EXPLICIT)}; missing {', '.join(missing)}",
+                missing[0],
+            )
+        try:
+            if not missing:
+                return PIDGains(**explicit, lowpass_damping=float(self.lowpass_damping))
+            return loop_shaped_pid(
+                float(self.mass),
+                float(self.crossover_hz),
+                float(self.lead_ratio),
+                float(self.integrator_ratio),
+                float(self.lowpass_ratio),
+                float(self.lowpass_damping),
+            )
+        except ValueError as exc:
+            raise BuildError(str(exc), str(exc).split()[0]) from None
+
+    def discretised(self, dt: float) -> DiscreteStateSpace:
+        """The controller at sample time dt (Tustin, prewarped if asked)."""
+        try:
+            return tustin(self.gains(), dt, optional_value(self, "prewarp_hz"))
+        except ValueError as exc:
+            raise BuildError(str(exc), "prewarp_hz") from None
+
+    def check(self) -> None:
+        self.gains()
+
+    def n_states(self) -> int:
+        return len(transfer_function(self.gains())[1]) - 1
+
+    def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
+        A, B, C, D = (np.ascontiguousarray(M, dtype=np.float64) for M in self.discretised(dt))
+        return {"A": A, "B": B, "C": C, "D": D, "work": np.zeros(A.shape[0])}
+
+    @kernel
+    def output(t, p, x, u, y):
+        C = p.C
+        acc = p.D[0, 0] * u.e[0]
+        for j in range(C.shape[1]):
+            acc += C[0, j] * x[j]
+        y.u[0] = acc
+
+    @kernel
+    def update(t, p, x, u):
+        A, B, work = p.A, p.B, p.work
+        for i in range(A.shape[0]):
+            acc = B[i, 0] * u.e[0]
+            for j in range(A.shape[1]):
+                acc += A[i, j] * x[j]
+            work[i] = acc
+        assign(x, work)
+
+    def bind(self, wiring: Wiring) -> PID:
+        """Itself; warns when the loop is unstable with a beam plant of the diagram frozen at
+        some r_p."""
+        dt = self.rate * wiring.Ts
+        controller = self.discretised(dt)
+        lo, hi = _poi_range(wiring)
+        for path, plant in wiring.blocks.items():
+            model = _beam_model(plant)
+            if model is None:
+                continue
+            params, n_modes = model
+            positions = np.linspace(max(lo, 0.0), min(hi, params.L), FROZEN_POSITIONS)
+            unstable = unstable_positions(params, controller, dt, positions, n_modes)
+            if unstable:
+                shown = ", ".join(f"{r:.4g}" for r in unstable)
+                warnings.warn(
+                    f"{wiring.path}: the feedback loop around {path} is unstable with the POI "
+                    f"frozen at r_p = {shown} m (of {FROZEN_POSITIONS} positions checked over "
+                    f"[{positions[0]:.4g}, {positions[-1]:.4g}] m); see controllers.margins",
+                    LoopStabilityWarning,
+                    stacklevel=2,
+                )
+        return self
+
+
+def _beam_model(block: Block) -> tuple[BeamParameters, int] | None:
+    """(beam, n_modes) of a beam plant block (duck-typed by type and parameters), else None."""
+    values = block.parameters
+    if block.type_name not in BEAM_PLANTS or not all(name in values for name in BEAM_PARAMETERS):
+        return None
+    n_modes = int(values.get("n_modes", CHECK_MODES))
+    if hasattr(block, "beam_parameters"):  # the plant's own view, with its modal damping
+        return block.beam_parameters(n_modes), n_modes
+    return BeamParameters(**{name: float(values[name]) for name in BEAM_PARAMETERS}), n_modes
+
+
+def _poi_range(wiring: Wiring) -> tuple[float, float]:
+    """(min, max) of r_p over the diagram's POI blocks over the run; unbounded if there are none."""
+    samples = [
+        block.trajectory(np.linspace(0.0, wiring.t_end or block.default_span(), RANGE_SAMPLES))
+        for block in wiring.blocks.values()
+        if isinstance(block, PoiSource)
+    ]
+    if not samples:
+        return -np.inf, np.inf
+    every = np.concatenate(samples)
+    return float(every.min()), float(every.max())

@@ -1,0 +1,189 @@
+"""The LTV inverse feedforward blocks: the compliance inverse (eq. 6), the resonant one (eq. 10-15).
+
+Each integrates its 2-state ODE online: the state at sample k is the inverse's state at
+t_k + advance, and the update advances it by one sample with `substeps` RK4 steps, the reference
+and POI evaluated analytically at every stage (controllers.feedforward.ltv_functions). The
+inverse starts at rest at t = advance, exact when the reference is still at rest then (checked).
+Building checks the law over every time the kernels evaluate (D > 0, or C != 0); at run time a
+force beyond divergence_ratio times the rigid-body peak m max|a_d| is written as NaN, which
+stops the run naming this block's u.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import cache
+
+import numba
+import numpy as np
+
+from blocks import BuildError, Param, register
+from controllers.block_params import optional_param, optional_value
+from controllers.drivers import Drivers
+from controllers.feedforward import (
+    COMPLIANCE_INVERSE,
+    RESONANT,
+    RESONANT_PRINTED_K1,
+    LTVInverse,
+    check_compliance_invertible,
+    check_feasibility,
+    ltv_functions,
+)
+from controllers.feedforward_blocks import TimeVaryingFeedforward
+from controllers.poi import PoiEvaluator
+from plants.modes import beam_modes
+
+
+@cache
+def _ltv_kernels(poi: PoiEvaluator) -> tuple[Callable[..., None], Callable[..., None]]:
+    """Output and update kernels of the LTV inverses for one POI evaluator."""
+    functions = ltv_functions(poi)
+    ltv_output, ltv_rk4_step = functions.output, functions.rk4_step
+
+    @numba.njit(error_model="numpy")
+    def inverse(p):
+        return LTVInverse(
+            p.law[0],
+            p.mass[0],
+            p.omega_s[0],
+            p.zeta_s[0],
+            p.compliance,
+            p.poi,
+            p.times,
+            p.states,
+            p.snaps,
+        )
+
+    @numba.njit(error_model="numpy")
+    def output(t, p, x, u, y):
+        force = ltv_output(inverse(p), t + p.advance[0], x)
+        y.u[0] = force if abs(force) <= p.u_max[0] else np.nan  # divergence guard
+
+    @numba.njit(error_model="numpy")
+    def update(t, p, x, u):
+        ltv_rk4_step(inverse(p), x, t + p.advance[0], p.dt[0], p.substeps[0])
+
+    return output, update
+
+
+class LTVInverseFeedforward(TimeVaryingFeedforward):
+    """Base of the LTV inverses: RK4 substeps, the divergence guard, the kernels, the start."""
+
+    substeps = Param(4, "RK4 steps per sample", kind="integer", minimum=1)
+    divergence_ratio = Param(
+        100.0, "stop the run when |u| exceeds this multiple of the rigid-body peak m max|a_d|"
+    )
+    state_size = 2
+
+    def law(self) -> int:
+        """The controllers.feedforward law code."""
+        raise NotImplementedError
+
+    def resonance(self) -> tuple[float, float]:
+        """(omega_s, zeta_s) of the model; eq. 6 has none (zeros, unused)."""
+        return 0.0, 0.0
+
+    def check(self) -> None:
+        super().check()
+        if not float(self.divergence_ratio) > 0.0:
+            raise BuildError(
+                f"must be > 0, got {float(self.divergence_ratio)!r}", "divergence_ratio"
+            )
+
+    def check_drivers(self, drivers: Drivers) -> None:
+        """The inverse starts at rest at t = advance: the reference must not have started."""
+        start = float(drivers.phase_table[0][0])
+        advance = self.advance_time(self.rate * drivers.Ts)
+        if start < advance:
+            raise BuildError(
+                f"the reference starts at t = {start:.6g} s, before the inverse's first sample "
+                f"at t = advance = {advance:.6g} s, where it starts at rest: start the setpoint "
+                "at t0 >= advance (or set advance = 0)",
+                "ref",
+            )
+
+    def check_times(self, drivers: Drivers) -> np.ndarray:
+        """A grid over every time the kernels evaluate: the run, plus the advance and a step."""
+        dt = self.rate * drivers.Ts
+        return drivers.times(drivers.span() + self.advance_time(dt) + dt, dt)
+
+    def driven_kernel_params(self, dt: float, drivers: Drivers) -> dict[str, np.ndarray]:
+        arrays = super().driven_kernel_params(dt, drivers)
+        omega_s, zeta_s = self.resonance()
+        peak_force = float(arrays["mass"][0] * np.abs(arrays["states"][:, 2]).max())
+        return {
+            **arrays,
+            "law": np.array([self.law()], dtype=np.int64),
+            "omega_s": np.array([omega_s]),
+            "zeta_s": np.array([zeta_s]),
+            "u_max": np.array([float(self.divergence_ratio) * peak_force]),
+            "substeps": np.array([self.substeps], dtype=np.int64),
+            "dt": np.array([dt]),
+        }
+
+    def kernels(self) -> tuple[Callable[..., None], Callable[..., None]]:
+        return _ltv_kernels(self.poi_evaluator())
+
+
+@register
+class ComplianceInverseFeedforward(LTVInverseFeedforward):
+    """Exact inverse of 1/(m p^2) + C(t) (eq. 6, MODEL.md section 4): undamped, it rings."""
+
+    type_name = "ff_compliance_ltv"
+
+    def law(self) -> int:
+        return COMPLIANCE_INVERSE
+
+    def check_drivers(self, drivers: Drivers) -> None:
+        """Eq. 6 divides by C: C(r_p(t)) must not reach zero over the run."""
+        super().check_drivers(drivers)
+        try:
+            check_compliance_invertible(
+                self.compliance(), self.check_times(drivers), drivers.require_poi().trajectory
+            )
+        except ValueError as exc:
+            raise BuildError(str(exc), "poi") from None
+
+
+@register
+class ResonantFeedforward(LTVInverseFeedforward):
+    """Inverse of 1/(m p^2) + C(t) w^2/(p^2 + 2 zeta w p + w^2) (eq. 10-15, MODEL.md 4, 7.3)."""
+
+    type_name = "ff_resonant_ltv"
+    omega_s = optional_param("model resonance [rad/s]; empty: the beam's first mode omega_1")
+    zeta_s = Param(0.15, "model damping", minimum=0.0)
+    k1_form = Param(
+        "corrected",
+        "k1 of eq. 11: corrected (zeta_s), or as printed (1; for comparison only)",
+        kind="choice",
+        choices=("corrected", "printed"),
+    )
+
+    def check(self) -> None:
+        super().check()
+        omega_s = optional_value(self, "omega_s")
+        if omega_s is not None and not omega_s > 0.0:
+            raise BuildError(f"must be > 0, got {omega_s!r}", "omega_s")
+
+    def law(self) -> int:
+        return RESONANT if self.k1_form == "corrected" else RESONANT_PRINTED_K1
+
+    def resonance(self) -> tuple[float, float]:
+        omega_s = optional_value(self, "omega_s")
+        if omega_s is None:
+            omega_s = float(beam_modes(self.beam(), 1).omega[0])
+        return omega_s, float(self.zeta_s)
+
+    def check_drivers(self, drivers: Drivers) -> None:
+        """Feasibility (eq. 16): D = 1 + omega_s^2 m C(r_p(t)) > 0 over the run."""
+        super().check_drivers(drivers)
+        try:
+            check_feasibility(
+                self.compliance(),
+                self.model_mass(),
+                self.resonance()[0],
+                self.check_times(drivers),
+                drivers.require_poi().trajectory,
+            )
+        except ValueError as exc:
+            raise BuildError(str(exc), "omega_s") from None
