@@ -117,6 +117,12 @@ class System:
             raise BuildError(f"bind() must return a {type(block).__name__}, got {bound!r}", path)
         return bound
 
+    def source_of(self, path: str, port: str) -> str:
+        """The output 'block.port' that drives input `port` of leaf block `path`."""
+        if (path, port) not in self._flat.sources:
+            raise BuildError(f"no input {port!r} of a block {path!r} in this system", path)
+        return ".".join(self._flat.sources[(path, port)])
+
     def wiring(self, path: str) -> Wiring:
         """What block `path` may look at in this diagram (its drivers, Ts, t_end)."""
         return Wiring(self._flat, path, self.Ts, self.t_end)

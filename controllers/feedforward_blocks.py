@@ -108,6 +108,18 @@ class AccelerationFeedforward(Feedforward):
         y.u[0] = acceleration_feedforward(p.mass[0], a)
 
 
+@register
+class NoFeedforward(Feedforward):
+    """u = 0: feedback alone, the baseline of a comparison (same ports as every feedforward)."""
+
+    type_name = "ff_none"
+    uses_poi = False
+
+    @kernel
+    def output(t, p, x, u, y):
+        y.u[0] = 0.0
+
+
 class CompliantFeedforward(Feedforward, BeamModel):
     """A feedforward block that models the beam's static compliance C(r) along the POI."""
 

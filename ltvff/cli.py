@@ -9,8 +9,9 @@ from importlib import resources
 from pathlib import Path
 
 from blocks import Block, LtvffError, SimulationError, Spec, block_types, load_spec
+from ltvff import study
 
-DEFAULT_SCENARIO = "stage_demo.toml"
+DEFAULT_SCENARIO = "paper.toml"
 
 EXIT_OK, EXIT_USAGE, EXIT_BAD_INPUT, EXIT_NUMERICAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
@@ -21,22 +22,25 @@ def packaged_scenario(name: str = DEFAULT_SCENARIO) -> Path:
 
 
 def _spec(path: str | None, assignments: Sequence[str]) -> Spec:
-    spec = load_spec(path or packaged_scenario())
+    spec = load_spec(path or packaged_scenario(), extra_sections=study.SECTIONS)
     return spec.with_overrides(assignments)
 
 
 def command_run(args: argparse.Namespace) -> int:
-    """Build and run one diagram; write results.npz into the output folder."""
+    """Run one diagram: results.npz, metrics.json, recording.rrd and figures in the folder."""
+    from ltvff.jobs import run_job
+
     spec = _spec(args.spec, args.set)
-    sim = spec.sim()
     out = Path(args.out or Path("out") / spec.name)
-    system = spec.build(mode="python" if args.python else "compiled")
-    print(
-        f"{spec.name}: {len(system.blocks)} blocks, Ts = {system.Ts:g} s, "
-        f"built in {system.build_s:.2f} s, compiled in {system.compile_s:.2f} s"
-    )
     try:
-        results = system.run(t_end=sim.get("t_end", system.Ts), progress=None)
+        outcome = run_job(
+            spec,
+            out,
+            mode="python" if args.python else "compiled",
+            rerun=not args.no_rerun,
+            spawn=args.spawn,
+            connect=args.connect,
+        )
     except SimulationError as exc:
         if exc.results is not None:
             path = exc.results.save(out / "results.npz")
@@ -45,13 +49,29 @@ def command_run(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
         raise
-    path = results.save(out / "results.npz")
-    timing = results.metadata["timing"]
-    per_sample = timing["run_s"] / max(results.samples, 1) * 1e9
+    assert outcome.system is not None and outcome.results is not None
+    timing = outcome.results.metadata["timing"]
+    samples = outcome.results.samples
     print(
-        f"{results.samples} samples in {timing['run_s']:.3f} s ({per_sample:.0f} ns/sample); "
-        f"results in {path}"
+        f"{spec.name}: {len(outcome.system.blocks)} blocks, {samples} samples at Ts = "
+        f"{outcome.system.Ts:g} s; build {timing['build_s']:.2f} s, compile "
+        f"{timing['compile_s']:.2f} s, run {timing['run_s']:.3f} s "
+        f"({timing['run_s'] / max(samples, 1) * 1e9:.0f} ns/sample)"
     )
+    for key, value in (outcome.metrics or {}).items():
+        print(f"  {key} = {value:.4g}")
+    print("wrote " + ", ".join(str(path) for path in outcome.files))
+    return EXIT_OK
+
+
+def command_compare(args: argparse.Namespace) -> int:
+    """Run every variant the spec declares; comparison.json, comparison.md and figures."""
+    from ltvff.jobs import compare_job
+
+    spec = _spec(args.spec, args.set)
+    out = Path(args.out or Path("out") / spec.name)
+    compare_job(spec, out, mode="python" if args.python else "compiled")
+    print(f"wrote {out / 'comparison.json'}, {out / 'comparison.md'} and figures in {out}")
     return EXIT_OK
 
 
@@ -116,15 +136,28 @@ def parser() -> argparse.ArgumentParser:
             help="override a spec value by dotted key, e.g. sim.t_end=2",
         )
 
+    def add_python(sub: argparse.ArgumentParser) -> None:
+        sub.add_argument(
+            "--python",
+            action="store_true",
+            help="run the kernels uncompiled (debugging; same results, slower)",
+        )
+
     run = commands.add_parser("run", help="run one diagram and write its results")
     with_spec(run, optional=True)
     run.add_argument("--out", metavar="DIR", help="output folder (default out/<scenario>)")
-    run.add_argument(
-        "--python",
-        action="store_true",
-        help="run the kernels uncompiled (debugging; same results, slower)",
-    )
+    run.add_argument("--no-rerun", action="store_true", help="write no rerun recording")
+    viewer = run.add_mutually_exclusive_group()
+    viewer.add_argument("--spawn", action="store_true", help="open a rerun viewer, stream to it")
+    viewer.add_argument("--connect", metavar="URL", help="stream to a running rerun viewer at URL")
+    add_python(run)
     run.set_defaults(handler=command_run)
+
+    compare = commands.add_parser("compare", help="run and compare every variant of a spec")
+    with_spec(compare, optional=True)
+    compare.add_argument("--out", metavar="DIR", help="output folder (default out/<scenario>)")
+    add_python(compare)
+    compare.set_defaults(handler=command_compare)
 
     check = commands.add_parser("check", help="validate a spec without running it")
     with_spec(check, optional=False)
