@@ -109,7 +109,25 @@ class Spec:
         except LtvffError as exc:
             if exc.key in ("Ts", "log"):
                 raise exc.at("sim") from None
-            raise
+            raise type(exc)(exc.message, self.spec_key(exc.key)) from None
+
+    def spec_key(self, path: str | None) -> str | None:
+        """The spec key of a dotted block path ('loop.ctrl.gain' -> the subsystem's table
+        'subsystems.p_loop.blocks.ctrl.gain'); other keys unchanged."""
+        if not path:
+            return path
+        parts, table, prefix = path.split("."), self.data, ""
+        for depth, part in enumerate(parts):
+            blocks = table.get("blocks", {}) if isinstance(table, dict) else {}
+            entry = blocks.get(part) if isinstance(blocks, dict) else None
+            if not isinstance(entry, dict):
+                return path if depth == 0 else f"{prefix}blocks.{'.'.join(parts[depth:])}"
+            kind = entry.get("type")
+            subsystems = self.data.get("subsystems", {})
+            if not (isinstance(subsystems, dict) and kind in subsystems):
+                return f"{prefix}blocks.{'.'.join(parts[depth:])}"
+            table, prefix = subsystems[kind], f"subsystems.{kind}."
+        return path
 
     def with_overrides(self, assignments: Iterable[str]) -> Spec:
         """A copy with 'dotted.key=value' assignments applied (values parsed as TOML)."""

@@ -137,3 +137,11 @@ def test_function_source_by_module_path():
     with pytest.raises(BuildError, match="has no attribute 'nope'") as info:
         bad.build(mode="python")
     assert info.value.key == "blocks.f.function"
+
+
+def test_build_errors_inside_subsystems_name_their_spec_key():
+    """An input left open inside the subsystem is named by its table in [subsystems]."""
+    spec = parse_spec(LOOP_SPEC.replace('"plant.y -> err.u2"]', "]"))
+    with pytest.raises(BuildError) as info:
+        spec.build(mode="python")
+    assert info.value.key == "subsystems.p_loop.blocks.err.u2", str(info.value)
