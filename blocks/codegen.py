@@ -2,11 +2,12 @@
 
 The generated module defines `run_chunk(k0, n, Ts, sig, state, params, log, logidx, strict)`:
 for each sample k = k0 .. k0+n-1 at t = k Ts it runs the output kernels in schedule order,
-checks the signals for NaN/Inf, writes the logged columns, then runs the update kernels.
-Blocks at rate r run only where k % r == 0 and hold their outputs in between. It returns
-(0, n) when the chunk completed and (1, i) when an output at sample k0+i was not finite.
-States are checked once at the end of the chunk ((3, n): a NaN/Inf is in there; a NaN in a
-state stays) or, when `strict`, after every update ((2, i): it appeared at sample k0+i).
+writes the logged columns, then runs the update kernels. Blocks at rate r run only where
+k % r == 0 and hold their outputs in between. NaN/Inf checks cost time, so the loop makes
+them once, at the end of the chunk, on the signals and states ((3, n): one is non-finite; the
+caller also checks the logged columns): whatever a NaN touched on the way is there, since a
+state keeps it. Only when `strict` does it check every sample, to name where it began:
+(1, i) an output at sample k0+i, (2, i) a state updated at sample k0+i. (0, n): all finite.
 
 Source files live in the cache directory named by a digest of the source and of every kernel
 it calls; numba caches the compiled loop beside them (`cache=True`), so a second process
@@ -113,7 +114,7 @@ def generate_source(
     for i in calls:
         body += guarded(i, f"out{i}(t, p{i}, x{i}, u{i}, y{i})")
     body += [
-        f"        if nonfinite(sig, {n_sig}):",
+        f"        if strict and nonfinite(sig, {n_sig}):",
         "            return 1, i",
         "        for c in range(logidx.shape[0]):",
         "            log[i, c] = sig[logidx[c]]",
@@ -122,13 +123,13 @@ def generate_source(
         if block.update_kernel is not None:
             body += guarded(i, f"upd{i}(t, p{i}, x{i}, u{i})")
     if n_state:
-        body += [
-            f"        if strict and nonfinite(state, {n_state}):",
-            "            return 2, i",
-            f"    if nonfinite(state, {n_state}):",
-            "        return 3, n",
-        ]
-    body += ["    return 0, n", ""]
+        body += [f"        if strict and nonfinite(state, {n_state}):", "            return 2, i"]
+    body += [
+        f"    if nonfinite(sig, {n_sig}) or nonfinite(state, {n_state}):",
+        "        return 3, n",
+        "    return 0, n",
+        "",
+    ]
     return "\n".join(head + body)
 
 

@@ -317,8 +317,8 @@ class Simulator:
             n = min(remaining, self.chunk)
             saved = self._sig.copy(), self._state.copy()
             status, i = self._chunk(n, strict=False)
-            if status == 3 or (status == 1 and not np.all(np.isfinite(self._state))):
-                # a state went non-finite in this chunk: redo it checking after each update
+            if status == 3 or not np.all(np.isfinite(self._log_target(n))):
+                # a NaN/Inf arose in this chunk: redo it checking every sample, to say where
                 self._sig[:], self._state[:] = saved
                 status, i = self._chunk(n, strict=True)
             done = i + 1 if status == 2 else (i if status == 1 else n)

@@ -42,12 +42,10 @@ def command_run(args: argparse.Namespace) -> int:
             connect=args.connect,
         )
     except SimulationError as exc:
-        if exc.results is not None:
-            path = exc.results.save(out / "results.npz")
-            print(
-                f"partial results ({exc.results.samples} samples) written to {path}",
-                file=sys.stderr,
-            )
+        samples = exc.results.samples if exc.results is not None else 0
+        print(
+            f"partial results ({samples} samples) written to {out / 'results.npz'}", file=sys.stderr
+        )
         raise
     assert outcome.system is not None and outcome.results is not None
     timing = outcome.results.metadata["timing"]

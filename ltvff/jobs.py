@@ -51,13 +51,16 @@ def measure(
     """Build, run and measure one spec; a numerical stop is an outcome, not an exception."""
     system = spec.build(mode=mode)
     sim = spec.sim()
-    outcome = Outcome(system=system, scan=scan_interval(settings, system))
+    studied = "study" in spec.data  # a plain diagram has no error signal to measure
+    outcome = Outcome(system=system, scan=scan_interval(settings, system) if studied else None)
     try:
         outcome.results = system.run(
             t_end=sim.get("t_end", system.Ts), loggers=loggers(system) if loggers else []
         )
     except SimulationError as exc:
         outcome.results, outcome.error = exc.results, str(exc)
+        return outcome
+    if not studied:
         return outcome
     error = logged(outcome.results, settings.error, "study.error")
     outcome.metrics = error_metrics(outcome.results.t, error, outcome.scan, settings.T_w)
@@ -100,19 +103,21 @@ def run_job(
     spawn: bool = False,
     connect: str | None = None,
 ) -> Outcome:
-    """`ltvff run`: results.npz, metrics.json, recording.rrd and the figures in `out`."""
+    """`ltvff run`: results.npz, recording.rrd, and for a spec with a [study] metrics.json and
+    the figures, in `out`."""
     settings = study_settings(spec)
     recording = out / "recording.rrd" if rerun and not (spawn or connect) else None
     loggers = _recording(settings, recording, spawn, connect) if rerun or spawn or connect else None
     outcome = measure(spec, settings, mode, loggers)
     results = outcome.results
-    assert results is not None and outcome.system is not None and outcome.scan is not None
+    assert results is not None and outcome.system is not None
     outcome.files.append(results.save(out / "results.npz"))
     if recording is not None:
         outcome.files.append(recording)
     if outcome.error is not None:
         raise SimulationError(outcome.error, results=results)
-    assert outcome.metrics is not None
+    if outcome.metrics is None or outcome.scan is None:
+        return outcome
     document = metrics_document(
         spec.name,
         results.samples,

@@ -8,20 +8,21 @@ import pytest
 from blocks import Results
 from ltvff.cli import EXIT_BAD_INPUT, EXIT_NUMERICAL, EXIT_OK, main, packaged_scenario
 
-SHORT = ["--set", "sim.t_end=0.05"]
+SHORT = ["--set", "blocks.setpoint.distance=0.01", "--set", "sim.t_end=0.15", "--no-rerun"]
+DEMO = [str(packaged_scenario("stage_demo.toml")), "--set", "sim.t_end=0.05", "--no-rerun"]
 
 
 def test_run_writes_results_of_the_shipped_scenario(tmp_path, capsys):
     assert main(["run", *SHORT, "--out", str(tmp_path)]) == EXIT_OK
     results = Results.load(tmp_path / "results.npz")
-    assert results.samples == 500
-    assert results.metadata["spec"]["sim"]["t_end"] == 0.05
-    assert "samples in" in capsys.readouterr().out
+    assert results.samples == 1500
+    assert results.metadata["spec"]["sim"]["t_end"] == 0.15
+    assert "ns/sample" in capsys.readouterr().out
 
 
 def test_python_mode_gives_the_same_results(tmp_path):
-    assert main(["run", *SHORT, "--out", str(tmp_path / "c")]) == EXIT_OK
-    assert main(["run", *SHORT, "--python", "--out", str(tmp_path / "p")]) == EXIT_OK
+    assert main(["run", *DEMO, "--out", str(tmp_path / "c")]) == EXIT_OK
+    assert main(["run", *DEMO, "--python", "--out", str(tmp_path / "p")]) == EXIT_OK
     compiled, python = (Results.load(tmp_path / m / "results.npz") for m in "cp")
     for name in compiled:
         np.testing.assert_array_equal(compiled[name], python[name])
@@ -30,7 +31,7 @@ def test_python_mode_gives_the_same_results(tmp_path):
 @pytest.mark.parametrize(
     ("args", "named"),
     [
-        (["run", "--set", "blocks.ctrl.nume=3"], "blocks.ctrl.nume"),
+        (["run", "--set", "blocks.fb.crossover=3"], "blocks.fb.crossover"),
         (["run", "--set", "blocks.nope.x=3"], "blocks.nope.x"),
         (["run", "--set", "sim.Ts=-1"], "sim.Ts"),
         (["run", "--set", "sim.t_end"], "KEY=VALUE"),
@@ -54,7 +55,7 @@ def test_numerical_failure_keeps_partial_results(tmp_path, capsys):
         '[blocks.t]\ntype = "ramp"\ninitial = -0.1\n'
         '[blocks.div]\ntype = "product"\nops = "*/"\n'
     )
-    assert main(["run", str(spec), "--out", str(tmp_path / "out")]) == EXIT_NUMERICAL
+    assert main(["run", str(spec), "--no-rerun", "--out", str(tmp_path / "out")]) == EXIT_NUMERICAL
     err = capsys.readouterr().err
     assert "div.y" in err and "sample 100" in err and "Traceback" not in err
     assert Results.load(tmp_path / "out" / "results.npz").samples == 100
@@ -62,7 +63,7 @@ def test_numerical_failure_keeps_partial_results(tmp_path, capsys):
 
 def test_check_and_blocks(capsys):
     assert main(["check", str(packaged_scenario())]) == EXIT_OK
-    assert "ok, 4 blocks" in capsys.readouterr().out
+    assert "ok, 8 blocks" in capsys.readouterr().out
     assert main(["blocks", "sum"]) == EXIT_OK
     out = capsys.readouterr().out
     assert "signs: text, default '++'" in out and "inputs: u1[1], u2[1]" in out
