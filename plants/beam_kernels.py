@@ -95,10 +95,8 @@ def modal_compliance_dot(
     below, above = r - length, -(r + length)
     for i in range(beta.shape[0]):
         b = beta[i]
-        c = hyperbolic[i] * (np.exp(b * below) + np.exp(b * above)) + trigonometric[i] * np.cos(
-            b * r
-        )
-        acc += c * x[offset + i]
+        hyperbolic_part = hyperbolic[i] * (np.exp(b * below) + np.exp(b * above))
+        acc += (hyperbolic_part + trigonometric[i] * np.cos(b * r)) * x[offset + i]
     return acc
 
 

@@ -287,7 +287,10 @@ class FDStepper:
 
     # Per substep h, force u held: S dv = h (f u - K (q + (damping_factor + h/2) v)),
     # q += h v + h dv / 2, v += dv, S = M + (damping_factor h/2 + h^2/4) K (S_factor: its upper
-    # banded Cholesky factor, cho_solve_banded form). f = b - M 1 / m keeps 1^T M q = 0 exactly.
+    # banded Cholesky factor, cho_solve_banded form). f = b - M 1 / m keeps 1^T M q = 0 in exact
+    # arithmetic; rounding leaks momentum at the 1e-16 level per substep, which would integrate
+    # into a drift of q growing linearly in time, so each sample ends by removing the
+    # mass-weighted mean of q and v (the rigid motion, carried exactly apart).
     # The rigid body [y_rb, y_rb'] advances once per sample with the exact ZOH rigid_Phi, Gamma.
 
     r: np.ndarray
@@ -298,6 +301,7 @@ class FDStepper:
     K_banded: np.ndarray
     S_factor: np.ndarray
     f: np.ndarray
+    mass: np.ndarray
     rigid_Phi: np.ndarray
     rigid_Gamma: np.ndarray
 
@@ -348,6 +352,7 @@ def fd_cn_stepper(
         K_banded=K_banded,
         S_factor=sla.cholesky_banded(S_banded),
         f=beam.b - beam.mass / beam.total_mass,
+        mass=beam.mass,
         rigid_Phi=rigid_phi,
         rigid_Gamma=rigid_gamma,
     )
@@ -363,4 +368,5 @@ def fd_cn_step(
         dv = sla.cho_solve_banded((stepper.S_factor, False), rhs)
         q = q + h * v + (h / 2) * dv
         v = v + dv
+    q, v = (w - (stepper.mass @ w) / stepper.mass.sum() for w in (q, v))
     return stepper.rigid_Phi @ rigid + stepper.rigid_Gamma * u, q, v

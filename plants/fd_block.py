@@ -84,7 +84,9 @@ def window_matmul(starts: np.ndarray, weights: np.ndarray, matrix: np.ndarray) -
 
 @register
 class FiniteDifferenceBeam(BeamBlock):
-    """FD PDE beam plant on n_intervals intervals, same ports as modal_beam (see the module).
+    """Finite-difference PDE beam plant, every DOF kept, exact or CN in time; ports of modal_beam.
+
+    Shear boundary condition (EI y_rrr + c_d y_trrr)(0) = u: momentum is conserved exactly.
 
     State: exact [y_rb, y_rb', eta_1 .. eta_N, eta_1' .. eta_N'] (FD modal coordinates);
     implicit [y_rb, y_rb', q_0 .. q_N, q_0' .. q_N'] (nodal deflection); zero at t = 0.
