@@ -226,9 +226,37 @@ def topological_outputs(flat: FlatDiagram) -> list[Port]:
     return order
 
 
+def _block_order(flat: FlatDiagram) -> list[str] | None:
+    """Blocks in an order where each follows every block it reads directly, or None when
+    that needs a block before itself (possible without a port-level loop)."""
+    readers: dict[str, set[str]] = {path: set() for path in flat.blocks}
+    needs = dict.fromkeys(flat.blocks, 0)
+    for path, block in flat.blocks.items():
+        for source in {
+            flat.sources[(path, u)][0] for ins in block.direct_feedthrough().values() for u in ins
+        }:
+            if path not in readers[source]:
+                readers[source].add(path)
+                needs[path] += 1
+    ready = [path for path in flat.blocks if needs[path] == 0]
+    order: list[str] = []
+    while ready:
+        path = ready.pop(0)
+        order.append(path)
+        for reader in sorted(readers[path], key=list(flat.blocks).index):
+            needs[reader] -= 1
+            if needs[reader] == 0:
+                ready.append(reader)
+    return order if len(order) == len(flat.blocks) else None
+
+
 def output_calls(flat: FlatDiagram) -> list[str]:
-    """Leaf blocks in the order their output kernels run each sample (a block may repeat)."""
-    order = topological_outputs(flat)
+    """Leaf blocks in the order their output kernels run each sample: once each when blocks
+    can be ordered; else some twice, each call completing the outputs whose inputs are ready."""
+    order = topological_outputs(flat)  # raises on an algebraic loop
+    by_block = _block_order(flat)
+    if by_block is not None:
+        return [path for path in by_block if flat.blocks[path].output_widths()]
     feeds = {path: block.direct_feedthrough() for path, block in flat.blocks.items()}
     ready: set[Port] = set()
     calls: list[str] = []
