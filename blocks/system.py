@@ -100,7 +100,8 @@ class System:
         index = {b.path: i for i, b in enumerate(self._layouts)}
         self._calls = [index[path] for path in calls]
         n_sig = max((b for _, a, b in self._all_outputs()), default=0)
-        self.source = generate_source(self._layouts, self._calls, n_sig, self._x0.shape[0])
+        logged = [(self.signals[name].start, self.signals[name].stop) for name in self.logged]
+        self.source = generate_source(self._layouts, self._calls, n_sig, self._x0.shape[0], logged)
         self._n_sig = n_sig
         self._run_chunk, self.digest = load_loop(self.source, self._layouts, mode == "python")
         self.build_s = time.perf_counter() - started
@@ -274,10 +275,7 @@ class Simulator:
         self._state = system._x0.copy()
         self._params = tuple(a.copy() for a in system._params)
         self._log_slices = [system.signals[name] for name in system.logged]
-        self._log_index = np.concatenate(
-            [np.arange(s.start, s.stop) for s in self._log_slices] or [np.zeros(0)]
-        ).astype(np.int64)
-        width = self._log_index.shape[0]
+        width = sum(s.stop - s.start for s in self._log_slices)
         self._log_buffer = np.zeros((0 if keep else chunk, width))
         self._store = np.zeros((0, width))  # everything logged so far, when keep
         self._failed: SimulationError | None = None
@@ -346,7 +344,7 @@ class Simulator:
         try:
             return self.system._run_chunk(
                 self.k, n, self.system.Ts, self._sig, self._state, self._params,
-                self._log_target(n), self._log_index, strict,
+                self._log_target(n), strict,
             )  # fmt: skip
         except ArithmeticError as exc:  # a kernel jitted without error_model="numpy"
             self._failed = SimulationError(
