@@ -156,13 +156,47 @@ def write_text_atomic(path: Path, text: str) -> Path:
     return path
 
 
-def load_spec(path: str | os.PathLike[str], extra_sections: tuple[str, ...] = ()) -> Spec:
-    """Read a TOML spec file; syntax errors become BuildErrors naming the file and line."""
+def overlay(base: Mapping[str, Any], changes: Mapping[str, Any], key: str) -> dict[str, Any]:
+    """`base` with the tables of `changes` replacing its own, section by section: a changed
+    [blocks.ff] replaces the whole block (its type may change), a changed sim.t_end that key.
+    Lists of wires (connect) are replaced whole. `key` names `changes` in errors."""
+    data = copy.deepcopy(dict(base))
+    for section, tables in changes.items():
+        if isinstance(tables, dict) and isinstance(data.get(section, {}), dict):
+            data[section] = {**data.get(section, {}), **copy.deepcopy(tables)}
+        elif isinstance(tables, dict) or isinstance(data.get(section), dict):
+            raise BuildError(
+                f"must be a table like the one it replaces, got {tables!r}", f"{key}.{section}"
+            )
+        else:
+            data[section] = copy.deepcopy(tables)
+    return data
+
+
+def load_spec(
+    path: str | os.PathLike[str],
+    extra_sections: tuple[str, ...] = (),
+    _within: tuple[str, ...] = (),
+) -> Spec:
+    """Read a TOML spec file; syntax errors become BuildErrors naming the file and line.
+
+    `extends = "other.toml"` (relative to this file) takes that spec and overlays this one.
+    """
     try:
         text = Path(path).read_text()
     except OSError as exc:
         raise BuildError(f"cannot read spec file: {exc.strerror}", str(path)) from None
-    return parse_spec(text, str(path), extra_sections)
+    spec = parse_spec(text, str(path), extra_sections)
+    parent = spec.data.pop("extends", None)
+    if parent is None:
+        return spec
+    if not isinstance(parent, str):
+        raise BuildError(f"must be the path of a spec file, got {parent!r}", "extends")
+    parent_path = (Path(path).parent / parent).resolve()
+    if str(parent_path) in _within:
+        raise BuildError(f"spec files extend each other in a circle: {parent_path}", "extends")
+    base = load_spec(parent_path, extra_sections, (*_within, str(Path(path).resolve())))
+    return Spec(overlay(base.data, spec.data, "extends"), str(path), extra_sections)
 
 
 def parse_spec(text: str, source: str = "<spec>", extra_sections: tuple[str, ...] = ()) -> Spec:

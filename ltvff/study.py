@@ -15,7 +15,6 @@ type = "..."
 
 from __future__ import annotations
 
-import copy
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -24,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from blocks import Block, BuildError, LtvffError, Results, Spec, System
+from blocks.spec import overlay
 
 SECTIONS = ("study", "variants")
 STUDY_KEYS = ("error", "feedforward", "setpoint", "scan_interval", "T_w", "plant", "exaggeration")
@@ -96,15 +96,15 @@ def variants(spec: Spec) -> dict[str, Spec]:
     for name, changes in declared.items():
         if not isinstance(changes, dict):
             raise BuildError("must be a table of spec tables to replace", f"variants.{name}")
-        data = {k: copy.deepcopy(v) for k, v in spec.data.items() if k != "variants"}
-        for section, tables in changes.items():
-            if section not in data or not isinstance(tables, dict):
+        base = {k: v for k, v in spec.data.items() if k != "variants"}
+        for section in changes:
+            if section not in base:
                 raise BuildError(
                     f"a variant replaces tables of existing sections "
-                    f"({', '.join(data)}), got {section!r}",
+                    f"({', '.join(base)}), got {section!r}",
                     f"variants.{name}.{section}",
                 )
-            data[section] = {**data[section], **copy.deepcopy(tables)}
+        data = overlay(base, changes, f"variants.{name}")
         found[name] = Spec(data, spec.source, spec.extra_sections)
     return found
 

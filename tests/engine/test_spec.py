@@ -145,3 +145,21 @@ def test_build_errors_inside_subsystems_name_their_spec_key():
     with pytest.raises(BuildError) as info:
         spec.build(mode="python")
     assert info.value.key == "subsystems.p_loop.blocks.err.u2", str(info.value)
+
+
+def test_extends_overlays_a_parent_spec(tmp_path):
+    (tmp_path / "parent.toml").write_text(LOOP_SPEC)
+    (tmp_path / "child.toml").write_text(
+        'extends = "parent.toml"\n[sim]\nt_end = 0.2\n'
+        '[blocks.twice]\ntype = "gain"\ngain = -3.0\n'
+    )
+    child = load_spec(tmp_path / "child.toml")
+    assert child.sim()["t_end"] == 0.2 and child.sim()["Ts"] == 1e-2
+    assert child.data["blocks"]["twice"] == {"type": "gain", "gain": -3.0}
+    assert child.data["blocks"]["ref"] == {"type": "step"}
+    results = child.build().run(t_end=0.2)
+    np.testing.assert_allclose(results["twice.y"], -3 * (1 - 0.8 ** np.arange(20)), rtol=1e-12)
+    (tmp_path / "parent.toml").write_text('extends = "child.toml"\n' + LOOP_SPEC)
+    with pytest.raises(BuildError, match="in a circle") as info:
+        load_spec(tmp_path / "child.toml")
+    assert info.value.key == "extends"
