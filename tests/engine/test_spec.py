@@ -150,8 +150,7 @@ def test_build_errors_inside_subsystems_name_their_spec_key():
 def test_extends_overlays_a_parent_spec(tmp_path):
     (tmp_path / "parent.toml").write_text(LOOP_SPEC)
     (tmp_path / "child.toml").write_text(
-        'extends = "parent.toml"\n[sim]\nt_end = 0.2\n'
-        '[blocks.twice]\ntype = "gain"\ngain = -3.0\n'
+        'extends = "parent.toml"\n[sim]\nt_end = 0.2\n[blocks.twice]\ntype = "gain"\ngain = -3.0\n'
     )
     child = load_spec(tmp_path / "child.toml")
     assert child.sim()["t_end"] == 0.2 and child.sim()["Ts"] == 1e-2
