@@ -14,7 +14,6 @@ import os
 import platform
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -39,6 +38,7 @@ from benchmarks.representative import (
     zoh,
 )
 from blocks import System
+from blocks.files import write_text_atomic
 from blocks.system import versions
 
 SAMPLES = 1_000_000
@@ -82,16 +82,7 @@ def record(**numbers: Any) -> None:
     data.setdefault("measurements", {}).update(numbers)
     data["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), **versions()}
     data["updated"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=RESULTS.parent, prefix=".engine_speed.", suffix=".json")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            json.dump(data, handle, indent=2, sort_keys=True)
-            handle.write("\n")
-        os.replace(tmp, RESULTS)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text_atomic(RESULTS, json.dumps(data, indent=2, sort_keys=True) + "\n")
 
 
 def show(capsys: pytest.CaptureFixture[str], title: str, rows: list[tuple[str, str]]) -> None:

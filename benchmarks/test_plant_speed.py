@@ -15,7 +15,6 @@ from __future__ import annotations
 import json
 import os
 import platform
-import tempfile
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -26,6 +25,7 @@ import numpy as np
 import pytest
 
 from blocks import Block, Diagram, Simulator
+from blocks.files import write_text_atomic
 from blocks.system import versions
 from plants.beam_kernels import (
     bank_step,
@@ -218,16 +218,7 @@ def write_results(rows: list[dict[str, Any]]) -> None:
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), **versions()},
         "updated": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=RESULTS.parent, prefix=".plant_speed.", suffix=".json")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            json.dump(data, handle, indent=2)
-            handle.write("\n")
-        os.replace(tmp, RESULTS)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text_atomic(RESULTS, json.dumps(data, indent=2) + "\n")
 
 
 @pytest.fixture(scope="module")

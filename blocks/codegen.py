@@ -20,7 +20,6 @@ import hashlib
 import importlib.util
 import os
 import sys
-import tempfile
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -30,6 +29,7 @@ from typing import Any
 
 import numba
 
+from .files import write_text_atomic
 from .fingerprint import fingerprint, importable
 from .kernels import nonfinite
 
@@ -167,11 +167,7 @@ def _write_once(path: Path, text: str) -> None:
     """Write `text` atomically unless it is there already (the mtime keys numba's cache)."""
     if path.exists() and path.read_text() == text:
         return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".py")
-    with os.fdopen(fd, "w") as handle:
-        handle.write(text)
-    os.replace(tmp, path)
+    write_text_atomic(path, text)
 
 
 def _kernel_globals(layouts: Sequence[BlockLayout], python: bool) -> dict[str, Any]:

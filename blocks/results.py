@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -13,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from .errors import LtvffError
+from .files import atomic_write
 
 _META_KEY = "__meta__"
 _TIME_KEY = "__t__"
@@ -49,21 +49,13 @@ class Results(Mapping[str, np.ndarray]):
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write to `path` (.npz) atomically: a crash leaves the old file or the new, never half."""
-        target = Path(path)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".npz")
-        try:
-            with os.fdopen(fd, "wb") as handle:
-                np.savez(
-                    handle,
-                    **{_TIME_KEY: self.t, _META_KEY: np.array(json.dumps(self.metadata))},
-                    **self.signals,
-                )
-            os.replace(tmp, target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return target
+        with atomic_write(path, suffix=".npz") as tmp:
+            np.savez(
+                tmp,
+                **{_TIME_KEY: self.t, _META_KEY: np.array(json.dumps(self.metadata))},
+                **self.signals,
+            )
+        return Path(path)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Results:

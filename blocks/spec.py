@@ -26,7 +26,6 @@ from __future__ import annotations
 import copy
 import math
 import os
-import tempfile
 import tomllib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -38,6 +37,7 @@ import tomli_w
 from .block import Block
 from .diagram import Diagram
 from .errors import BuildError, LtvffError
+from .files import write_text_atomic
 from .system import System
 
 SIM_KEYS = ("Ts", "t_end", "log", "name")
@@ -144,16 +144,6 @@ class Spec:
     def write(self, path: str | os.PathLike[str]) -> Path:
         """Write the spec as TOML, atomically."""
         return write_text_atomic(Path(path), self.to_toml())
-
-
-def write_text_atomic(path: Path, text: str) -> Path:
-    """Write `text` to `path` via a temporary file in the same folder and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as handle:
-        handle.write(text)
-    os.replace(tmp, path)
-    return path
 
 
 def overlay(base: Mapping[str, Any], changes: Mapping[str, Any], key: str) -> dict[str, Any]:

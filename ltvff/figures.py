@@ -6,8 +6,6 @@ returns it; `save` writes it as PNG atomically.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -15,6 +13,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from blocks.files import atomic_write
 from plants.compliance import static_compliance
 from plants.lti import plot_bode
 from plants.parameters import BeamParameters
@@ -30,15 +29,9 @@ DERIVATIVES = (
 
 
 def save(figure: Figure, path: Path) -> Path:
-    """Write the figure as PNG via a temporary file and a rename; close it."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
-    os.close(fd)
-    try:
+    """Write the figure as PNG atomically."""
+    with atomic_write(path, suffix=".png") as tmp:
         figure.savefig(tmp, dpi=130)
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
     return path
 
 

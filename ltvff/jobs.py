@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from blocks import Logger, Results, SimulationError, Spec, System
-from blocks.spec import write_text_atomic
+from blocks.files import write_text_atomic
 from ltvff import figures
 from ltvff.metrics import comparison_document, error_metrics, metrics_document, write_json
 from ltvff.study import StudySettings, logged, plant_block, scan_interval, study_settings, variants

@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -22,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from blocks import LtvffError
+from blocks.files import write_text_atomic
 
 DEFAULT_T_W = 0.01
 METRIC_KEYS = ("scan_max_abs_e", "scan_rms_e", "scan_max_abs_ma", "scan_max_msd", "max_abs_e")
@@ -202,15 +202,4 @@ def comparison_document(
 
 def write_json(path: str | os.PathLike[str], document: Mapping[str, Any]) -> Path:
     """Write `document` to `path` atomically (temporary file beside it, then os.replace)."""
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(document, indent=2, allow_nan=False) + "\n"
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return target
+    return write_text_atomic(path, json.dumps(document, indent=2, allow_nan=False) + "\n")

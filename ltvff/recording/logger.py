@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import tempfile
 import uuid
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -13,6 +12,7 @@ import numpy as np
 import rerun as rr
 
 from blocks import LtvffError
+from blocks.files import publish, temporary_beside
 
 from .beam import BeamDrawing, BeamView
 from .layout import (
@@ -119,12 +119,7 @@ class RerunRecording:
         """The file sink (to a temporary beside `path`) and the viewer's, as configured."""
         sinks: list[rr.FileSink | rr.GrpcSink] = []
         if self.path is not None:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            fd, partial = tempfile.mkstemp(
-                dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".rrd"
-            )
-            os.close(fd)
-            self._partial = Path(partial)
+            self._partial = temporary_beside(self.path, suffix=".rrd")
             sinks.append(rr.FileSink(self._partial))
         if self.spawn_port is not None:
             stream.spawn(port=self.spawn_port, connect=False)
@@ -152,5 +147,5 @@ class RerunRecording:
         rr.disconnect(recording=self._stream)
         self._stream = None
         if self._partial is not None and self.path is not None:
-            os.replace(self._partial, self.path)
+            publish(self._partial, self.path)
             self._partial = None
