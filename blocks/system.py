@@ -206,16 +206,6 @@ class System:
 
     # --- running ----------------------------------------------------------------------------
 
-    @property
-    def param_arrays(self) -> tuple[np.ndarray, ...]:
-        """The kernel parameter arrays as built (read-only views)."""
-        views = []
-        for array in self._params:
-            view = array.view()
-            view.setflags(write=False)
-            views.append(view)
-        return tuple(views)
-
     def samples_for(self, t_end: float) -> int:
         """Number of samples k Ts with 0 <= k Ts < t_end."""
         if not (isinstance(t_end, int | float) and math.isfinite(t_end) and t_end > 0):
