@@ -174,8 +174,17 @@ def bench_loop(benchmark: Any, run: Callable[[], Any]) -> dict[str, float] | Non
 def test_engine_representative_loop(
     benchmark: Any, system: System, timings: dict[str, Any]
 ) -> None:
-    """The engine: System.run(samples=1e6), compiled beforehand."""
-    timings["engine"] = bench_loop(benchmark, lambda: system.run(samples=SAMPLES, progress=False))
+    """The engine: System.run(samples=1e6), compiled beforehand; also its loop alone (run_s)."""
+    loop_s: list[float] = []
+
+    def run() -> None:
+        loop_s.append(system.run(samples=SAMPLES, progress=False).metadata["timing"]["run_s"])
+
+    timings["engine"] = bench_loop(benchmark, run)
+    timings["engine_loop"] = {
+        "min": min(loop_s) / SAMPLES * 1e9,
+        "median": float(np.median(loop_s)) / SAMPLES * 1e9,
+    }
     timings["engine_benchmark"] = benchmark
 
 
@@ -190,12 +199,14 @@ def test_handwritten_representative_loop(
 def test_engine_to_handwritten_ratio(
     timings: dict[str, Any], capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """Per-sample time of the engine over the hand loop's; target RATIO_TARGET, recorded but
-    not asserted: the engine measures ~1.8 (System.run included), so it does not hold yet."""
+    """Per-sample time of the engine over the hand loop's, for the whole System.run call and
+    for its simulation loop alone (run_s); target RATIO_TARGET, recorded, not asserted."""
     engine, by_hand = timings.get("engine"), timings.get("handwritten")
     if engine is None or by_hand is None:
         pytest.skip("needs both loop benchmarks in this run, with benchmarks enabled")
     ratio = {key: engine[key] / by_hand[key] for key in ("min", "median")}
+    loop = timings["engine_loop"]
+    loop_ratio = {key: loop[key] / by_hand[key] for key in ("min", "median")}
     timings["engine_benchmark"].extra_info["ratio_to_handwritten"] = ratio
     record(
         engine_ns_per_sample=engine,
@@ -203,6 +214,9 @@ def test_engine_to_handwritten_ratio(
         engine_to_handwritten=ratio,
         ratio_target=RATIO_TARGET,
         ratio_meets_target=ratio["min"] <= RATIO_TARGET,
+        engine_loop_ns_per_sample=loop,
+        engine_loop_to_handwritten=loop_ratio,
+        loop_ratio_meets_target=loop_ratio["min"] <= RATIO_TARGET,
         samples=SAMPLES,
     )
     show(
@@ -212,6 +226,8 @@ def test_engine_to_handwritten_ratio(
             ("engine", f"{engine['min']:7.1f} / {engine['median']:7.1f}"),
             ("hand-written", f"{by_hand['min']:7.1f} / {by_hand['median']:7.1f}"),
             ("ratio", f"{ratio['min']:7.2f} / {ratio['median']:7.2f}  (target {RATIO_TARGET})"),
+            ("engine loop", f"{loop['min']:7.1f} / {loop['median']:7.1f}"),
+            ("loop ratio", f"{loop_ratio['min']:7.2f} / {loop_ratio['median']:7.2f}"),
         ],
     )
 

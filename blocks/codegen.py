@@ -4,9 +4,9 @@ The generated module defines `run_chunk(k0, n, Ts, sig, state, params, log, stri
 for each sample k = k0 .. k0+n-1 at t = k Ts it runs the output kernels in schedule order,
 writes the logged columns, then runs the update kernels. Blocks at rate r run only where
 k % r == 0 and hold their outputs in between. NaN/Inf checks cost time, so the loop makes
-them once, at the end of the chunk, on the signals and states ((3, n): one is non-finite; the
-caller also checks the logged columns): whatever a NaN touched on the way is there, since a
-state keeps it. Only when `strict` does it check every sample, to name where it began:
+them once, at the end of the chunk, on the signals, the states and the logged columns
+((3, n): one is non-finite): whatever a NaN touched on the way is there, since a state
+keeps it. Only when `strict` does it check every sample, to name where it began:
 (1, i) an output at sample k0+i, (2, i) a state updated at sample k0+i. (0, n): all finite.
 
 Source files live in the cache directory named by a digest of the source and of every kernel
@@ -143,7 +143,8 @@ def generate_source(
     body += [
         f"        if strict and nonfinite(state, {n_state}):",
         "            return 2, i",
-        f"    if nonfinite(sig, {n_sig}) or nonfinite(state, {n_state}):",
+        f"    if nonfinite(sig, {n_sig}) or nonfinite(state, {n_state}) or nonfinite(log.ravel(), "
+        f"n * {sum(b - a for a, b in logged)}):",
         "        return 3, n",
         "    return 0, n",
         "",

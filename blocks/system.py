@@ -305,7 +305,7 @@ class Simulator:
             n = min(remaining, self.chunk)
             saved = self._sig.copy(), self._state.copy()
             status, i = self._chunk(n, strict=False)
-            if status == 3 or not np.all(np.isfinite(self._log_target(n))):
+            if status == 3:
                 # a NaN/Inf arose in this chunk: redo it checking every sample, to say where
                 self._sig[:], self._state[:] = saved
                 status, i = self._chunk(n, strict=True)
