@@ -41,6 +41,7 @@ class Param:
     shape: tuple[int | None, ...] | None = ()
     choices: tuple[str, ...] = ()
     minimum: float | None = None
+    maximum: float | None = None
     name: str = ""
 
     def __post_init__(self) -> None:
@@ -71,6 +72,8 @@ class Param:
             what += " (" + " | ".join(self.choices) + ")"
         if self.minimum is not None:
             what += f" >= {self.minimum:g}"
+        if self.maximum is not None:
+            what += f" <= {self.maximum:g}"
         default = "required" if self.required else f"default {to_plain(self.default)!r}"
         return f"{what}, {default}" + (f": {self.doc}" if self.doc else "")
 
@@ -79,6 +82,8 @@ class Param:
         checked = _VALIDATORS[self.kind](self, value)
         if self.minimum is not None and np.any(np.asarray(checked) < self.minimum):
             raise BuildError(f"must be >= {self.minimum:g}, got {to_plain(checked)!r}", self.name)
+        if self.maximum is not None and np.any(np.asarray(checked) > self.maximum):
+            raise BuildError(f"must be <= {self.maximum:g}, got {to_plain(checked)!r}", self.name)
         return checked
 
 
@@ -112,8 +117,8 @@ def _number(param: Param, value: Any) -> np.ndarray:
 def _integer(param: Param, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer | float):
         raise BuildError(f"must be an integer, got {value!r}", param.name)
-    if not float(value).is_integer():
-        raise BuildError(f"must be an integer, got {value!r}", param.name)
+    if not float(value).is_integer() or abs(value) > 2**53:
+        raise BuildError(f"must be an integer (of at most 2^53), got {value!r}", param.name)
     return int(value)
 
 

@@ -33,6 +33,7 @@ from .results import Results
 from .schedule import FlatDiagram, Wiring, flatten, output_calls
 
 DEFAULT_CHUNK = 4096
+MAX_VALUES = 2**27  # per state vector or port: 1 GiB of float64
 
 
 def _check_sample_time(Ts: Any) -> float:
@@ -140,6 +141,13 @@ class System:
         layouts, params, states = [], [], []
         state_position = 0
         for path, block in self.blocks.items():
+            sizes = {"state": block.n_states(), **block.output_widths(), **block.input_widths()}
+            for what, size in sizes.items():
+                if size > MAX_VALUES:
+                    raise BuildError(
+                        f"{what} of {size} values is beyond the engine's limit of {MAX_VALUES}",
+                        path,
+                    )
             try:
                 arrays = block.kernel_params(block.rate * self.Ts)
                 output_kernel, update_kernel = block.kernels()

@@ -69,7 +69,7 @@ def _ltv_kernels(poi: PoiEvaluator) -> tuple[Callable[..., None], Callable[..., 
 class LTVInverseFeedforward(TimeVaryingFeedforward):
     """Base of the LTV inverses: RK4 substeps, the divergence guard, the kernels, the start."""
 
-    substeps = Param(4, "RK4 steps per sample", kind="integer", minimum=1)
+    substeps = Param(4, "RK4 steps per sample", kind="integer", minimum=1, maximum=10**4)
     divergence_ratio = Param(
         100.0, "stop the run when |u| exceeds this multiple of the rigid-body peak m max|a_d|"
     )

@@ -104,7 +104,9 @@ class ScanSequenceSetpoint(PlannedSetpoint):
     """n_moves alternating moves of +distance and -distance, each after a dwell at rest."""
 
     type_name = "scan_sequence"
-    n_moves = Param(2, "number of moves (forward, back, forward, ...)", kind="integer")
+    n_moves = Param(
+        2, "number of moves (forward, back, forward, ...)", kind="integer", maximum=10**6
+    )
     dwell = Param(0.05, "rest between the end of a move and the start of the next [s]")
 
     def _plan(self, Ts: float | None) -> ScanSequence:

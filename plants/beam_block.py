@@ -42,7 +42,9 @@ class BeamBlock(Block):
         (0.15,), "damping = 'ratios': one per mode, the last repeats", shape=(None,), minimum=0.0
     )
     sensors = Param((0.0, TABLE_I.L), "fixed positions of y_sensors on [0, L] [m]", shape=(None,))
-    display_points = Param(21, "equally spaced points of `shape`", kind="integer", minimum=2)
+    display_points = Param(
+        21, "equally spaced points of `shape`", kind="integer", minimum=2, maximum=10**5
+    )
     inputs = {"force": 1, "r_p": 1}
     feedthrough = {"y": ("r_p",), "y_sensors": (), "y_rb": (), "shape": ()}
 

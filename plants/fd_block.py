@@ -93,9 +93,13 @@ class FiniteDifferenceBeam(BeamBlock):
     """
 
     type_name = "fd_beam"
-    n_intervals = Param(100, "FD intervals N (N + 1 nodes)", kind="integer", minimum=4)
+    n_intervals = Param(
+        100, "FD intervals N (N + 1 nodes)", kind="integer", minimum=4, maximum=20000
+    )
     integrator = Param(INTEGRATORS[0], "time integration", kind="choice", choices=INTEGRATORS)
-    substeps = Param(8, "Crank-Nicolson substeps per sample (implicit)", kind="integer", minimum=1)
+    substeps = Param(
+        8, "Crank-Nicolson substeps per sample (implicit)", kind="integer", minimum=1, maximum=10**4
+    )
     max_frequency_error = Param(1e-3, "warn above this CN error on omega_1 (implicit)")
 
     def check(self) -> None:

@@ -33,7 +33,7 @@ class ModalBeam(BeamBlock):
     """
 
     type_name = "modal_beam"
-    n_modes = Param(5, "flexible modes kept", kind="integer", minimum=1)
+    n_modes = Param(5, "flexible modes kept", kind="integer", minimum=1, maximum=10**4)
 
     def n_states(self) -> int:
         return 2 + 2 * self.n_modes

@@ -12,7 +12,7 @@ from ..params import Param
 class Elementwise(Block):
     """A block with input u and output y of `width`; per-channel parameters broadcast."""
 
-    width = Param(1, "width of input and output", kind="integer", minimum=1)
+    width = Param(1, "width of input and output", kind="integer", minimum=1, maximum=10**6)
 
     def input_widths(self) -> dict[str, int]:
         return {"u": self.width}
@@ -38,7 +38,9 @@ class Combiner(Block):
     operators = ""
     codes: dict[str, float] = {}
     array = ""
-    width = Param(1, "width of every input and of the output", kind="integer", minimum=1)
+    width = Param(
+        1, "width of every input and of the output", kind="integer", minimum=1, maximum=10**6
+    )
 
     def coded(self) -> np.ndarray:
         """The operator string as kernel codes; a BuildError names the parameter if it is bad."""

@@ -17,7 +17,7 @@ class Gain(Block):
 
     type_name = "gain"
     gain = Param(1.0, "scalar or matrix", shape=None)
-    width = Param(1, "channels of a scalar gain", kind="integer", minimum=1)
+    width = Param(1, "channels of a scalar gain", kind="integer", minimum=1, maximum=4096)
 
     def check(self) -> None:
         if self.gain.ndim > 2:

@@ -20,7 +20,7 @@ class Delay(Elementwise):
     """
 
     type_name = "delay"
-    samples = Param(1, "delay in samples of the block", kind="integer", minimum=1)
+    samples = Param(1, "delay in samples of the block", kind="integer", minimum=1, maximum=10**7)
     initial = Param(0.0, "output before the first delayed input (scalar or vector)", shape=None)
     feedthrough = {"y": ()}
 

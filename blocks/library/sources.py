@@ -195,7 +195,9 @@ class Function(Block):
 
     type_name = "function"
     function = Param(doc="njit function of time (or 'module:function')", kind="function")
-    width = Param(1, "length of the returned vector (1 for a float)", kind="integer", minimum=1)
+    width = Param(
+        1, "length of the returned vector (1 for a float)", kind="integer", minimum=1, maximum=10**6
+    )
     feedthrough = {"y": ()}
 
     def check(self) -> None:

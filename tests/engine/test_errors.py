@@ -59,6 +59,14 @@ def test_parameter_of_wrong_shape_or_not_finite(params, words, key):
     expect(words, lambda: Diagram().add("c", "constant", **params), key=key)
 
 
+@pytest.mark.parametrize(
+    ("kind", "params", "key"),
+    [("delay", {"samples": 1e308}, "z.samples"), ("gain", {"width": 10**6}, "z.width")],
+)
+def test_absurd_sizes_are_refused_before_allocating(kind, params, key):
+    expect(["must be"], lambda: Diagram().add("z", kind, **params), key=key)
+
+
 def test_state_space_shape_mismatch_names_the_matrix():
     expect(
         ["must have 2 rows"],
