@@ -238,12 +238,13 @@ def _block_order(flat: FlatDiagram) -> list[str] | None:
             if path not in readers[source]:
                 readers[source].add(path)
                 needs[path] += 1
+    position = {path: i for i, path in enumerate(flat.blocks)}
     ready = [path for path in flat.blocks if needs[path] == 0]
     order: list[str] = []
     while ready:
         path = ready.pop(0)
         order.append(path)
-        for reader in sorted(readers[path], key=list(flat.blocks).index):
+        for reader in sorted(readers[path], key=position.__getitem__):
             needs[reader] -= 1
             if needs[reader] == 0:
                 ready.append(reader)

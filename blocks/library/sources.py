@@ -34,8 +34,9 @@ class _VectorSource(Block):
         return {"y": max(self.parameters[name].size for name in self.shaped)}
 
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
+        """Every numeric parameter as it is, the shaped ones broadcast to the output width."""
         width = self.output_widths()["y"]
-        return {
+        return super().kernel_params(dt) | {
             name: np.broadcast_to(self.parameters[name].ravel(), (width,)).astype(np.float64)
             for name in self.shaped
         }
@@ -64,12 +65,6 @@ class Step(_VectorSource):
     final = Param(1.0, "value from the step on", shape=None)
     shaped = ("initial", "final")
 
-    def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
-        return {
-            "step_time": np.atleast_1d(self.parameters["step_time"]).astype(float),
-            **super().kernel_params(dt),
-        }
-
     @kernel
     def output(t, p, x, u, y):
         if t >= p.step_time[0]:
@@ -87,12 +82,6 @@ class Ramp(_VectorSource):
     start_time = Param(0.0, "time the ramp starts [s]")
     initial = Param(0.0, "value before the start", shape=None)
     shaped = ("slope", "initial")
-
-    def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
-        return {
-            "start_time": np.atleast_1d(self.parameters["start_time"]).astype(float),
-            **super().kernel_params(dt),
-        }
 
     @kernel
     def output(t, p, x, u, y):
