@@ -203,7 +203,7 @@ def to_plain(value: Any) -> Any:
     if isinstance(value, np.generic):
         return value.item()
     if callable(value):
-        return object_path(value) or repr(value)
+        return object_path(value)  # None when it cannot be imported back
     return value
 
 

@@ -38,6 +38,7 @@ from .block import Block
 from .diagram import Diagram
 from .errors import BuildError, LtvffError
 from .files import write_text_atomic
+from .registry import block_type
 from .system import System
 
 SIM_KEYS = ("Ts", "t_end", "log", "name")
@@ -357,9 +358,14 @@ def _subsystem_entry(diagram: Diagram, subsystems: dict[str, Any]) -> str:
     return name
 
 
-def _block_entry(name: str, block: Block) -> dict[str, Any]:
-    from .registry import block_type
+def _is_plain(value: Any) -> bool:
+    """Whether TOML can hold the value: numbers, strings, booleans, lists of those."""
+    if isinstance(value, list):
+        return all(_is_plain(item) for item in value)
+    return isinstance(value, bool | int | float | str)
 
+
+def _block_entry(name: str, block: Block) -> dict[str, Any]:
     try:
         registered = block_type(block.type_name) if block.type_name else None
     except BuildError:
@@ -372,6 +378,6 @@ def _block_entry(name: str, block: Block) -> dict[str, Any]:
         )
     values = block.spec_values()
     for param, value in values.items():
-        if (isinstance(value, str) and value.startswith("<")) or value is None:
+        if not _is_plain(value):
             raise BuildError(f"parameter {param!r} has no spec-file form ({value!r})", name)
     return {"type": block.type_name, **values}

@@ -162,3 +162,18 @@ def test_extends_overlays_a_parent_spec(tmp_path):
     with pytest.raises(BuildError, match="in a circle") as info:
         load_spec(tmp_path / "child.toml")
     assert info.value.key == "extends"
+
+
+def test_values_without_a_spec_form_cannot_be_written():
+    """A local njit function has no 'module:function' path: writing says so, naming the block."""
+    import numba
+
+    @numba.njit
+    def local(t):
+        return t
+
+    d = Diagram()
+    d.add("f", "function", function=local)
+    with pytest.raises(BuildError, match="no spec-file form") as info:
+        d.to_spec(Ts=1e-3)
+    assert info.value.key == "f"
