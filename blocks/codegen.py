@@ -200,12 +200,14 @@ _LOCK = threading.Lock()
 
 def load_loop(
     source: str, layouts: Sequence[BlockLayout], python: bool
-) -> tuple[tuple[Loop, Loop], str]:
-    """The chunk functions (fast, strict) of this source, njit with disk cache or plain
-    Python, and its key. numba compiles each at its first call: the strict one on a failure."""
+) -> tuple[Loop, str, bool]:
+    """The chunk function of this source (njit with disk cache, or plain Python), its key,
+    and whether this process had it already (a rebuild with new numbers reuses it). numba
+    compiles it at its first call."""
     digest = loop_digest(source, layouts)
     with _LOCK:
-        if (digest, python) not in _LOADED:
+        reused = (digest, python) in _LOADED
+        if not reused:
             name = f"ltvff_loop_{digest}"
             path = cache_dir() / f"{name}.py"
             _write_once(path, source)
@@ -217,4 +219,4 @@ def load_loop(
                 disk = importable(*_kernels(layouts))
                 function = numba.njit(cache=disk, error_model="numpy")(function)
             _LOADED[(digest, python)] = function
-        return _LOADED[(digest, python)], digest
+        return _LOADED[(digest, python)], digest, reused

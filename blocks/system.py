@@ -104,7 +104,9 @@ class System:
         logged = [(self.signals[name].start, self.signals[name].stop) for name in self.logged]
         self.source = generate_source(self._layouts, self._calls, n_sig, self._x0.shape[0], logged)
         self._n_sig = n_sig
-        self._run_chunk, self.digest = load_loop(self.source, self._layouts, mode == "python")
+        self._run_chunk, self.digest, self.loop_reused = load_loop(
+            self.source, self._layouts, mode == "python"
+        )
         self.build_s = time.perf_counter() - started
         compiling = time.perf_counter()
         self.simulator().advance(0)  # compile now (or load from cache), not in the first run

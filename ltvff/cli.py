@@ -7,9 +7,15 @@ import sys
 from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from blocks import Block, LtvffError, SimulationError, Spec, block_types, load_spec
 from ltvff import study
+from ltvff.metrics import METRIC_KEYS
+
+if TYPE_CHECKING:
+    from ltvff.sweep import SweepPlan
+    from ltvff.sweep.executors import Executor
 
 DEFAULT_SCENARIO = "paper.toml"
 
@@ -70,6 +76,66 @@ def command_compare(args: argparse.Namespace) -> int:
     out = Path(args.out or Path("out") / spec.name)
     compare_job(spec, out, mode="python" if args.python else "compiled")
     print(f"wrote {out / 'comparison.json'}, {out / 'comparison.md'} and figures in {out}")
+    return EXIT_OK
+
+
+def _sweep_plan(spec: Spec, args: argparse.Namespace) -> SweepPlan:
+    """The plan of `ltvff sweep`: the spec's [sweep], the command line's axes replacing its axes
+    when it gives any, and its samples, seed, metric and variants replacing the spec's."""
+    from ltvff.sweep import declared_sweep, make_plan, parse_grid, parse_random
+
+    declared = declared_sweep(spec.data["sweep"]) if "sweep" in spec.data else {}
+    grid = [parse_grid(text) for text in args.grid]
+    random = [parse_random(text) for text in args.random]
+    if not (grid or random):
+        grid, random = declared.get("grid", []), declared.get("random", [])
+    chosen: Any = args.variant or args.variants or declared.get("variants", False)
+    if chosen is True:
+        chosen = list(study.variants(spec))
+    if not isinstance(chosen, list | bool) or not all(isinstance(v, str) for v in chosen or []):
+        raise LtvffError(
+            f"must be true or a list of variant names, got {chosen!r}", "sweep.variants"
+        )
+    return make_plan(
+        grid,
+        random,
+        samples=args.samples if args.samples is not None else declared.get("samples"),
+        seed=args.seed if args.seed is not None else declared.get("seed"),
+        variants=chosen or (),
+        metric=args.metric or declared.get("metric", "scan_max_abs_e"),
+    )
+
+
+def _executor(args: argparse.Namespace) -> Executor:
+    from ltvff.sweep import Dask, InProcess, Processes
+
+    if args.dask is not None:
+        if args.workers is not None and args.dask != "local":
+            raise LtvffError(
+                "a Dask cluster has its own workers; --workers goes with --dask local", "--workers"
+            )
+        return Dask(args.dask, args.workers)
+    if args.workers == 0:
+        return InProcess()
+    return Processes(args.workers)
+
+
+def command_sweep(args: argparse.Namespace) -> int:
+    """Many runs of one diagram over a grid, random draws or variants: runs.csv, runs.parquet,
+    sweep.png; a restart with the same --out skips the runs already finished."""
+    from ltvff.sweep import run_sweep
+
+    spec = _spec(args.spec, args.set)
+    plan = _sweep_plan(spec, args)
+    out = Path(args.out or Path("out") / f"{spec.name}_sweep")
+    try:
+        run_sweep(spec, plan, out, _executor(args), mode="python" if args.python else "compiled")
+    except KeyboardInterrupt:
+        print(
+            f"ltvff: sweep interrupted; finished runs are in {out}: the same command resumes",
+            file=sys.stderr,
+        )
+        raise
     return EXIT_OK
 
 
@@ -156,6 +222,44 @@ def parser() -> argparse.ArgumentParser:
     compare.add_argument("--out", metavar="DIR", help="output folder (default out/<scenario>)")
     add_python(compare)
     compare.set_defaults(handler=command_compare)
+
+    sweep = commands.add_parser("sweep", help="run a diagram over a grid or random parameters")
+    with_spec(sweep, optional=True)
+    sweep.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="a grid axis: TOML values, or LO:HI:N (LO:HI:N:log) evenly spaced",
+    )
+    sweep.add_argument(
+        "--random",
+        action="append",
+        default=[],
+        metavar="KEY=LO:HI",
+        help="a random axis: uniform in [LO, HI], LO:HI:log log-uniform",
+    )
+    sweep.add_argument("--samples", type=int, metavar="N", help="number of random draws")
+    sweep.add_argument("--seed", type=int, metavar="S", help="seed of the random draws (0)")
+    sweep.add_argument("--variants", action="store_true", help="every variant of the spec")
+    sweep.add_argument(
+        "--variant", action="append", default=[], metavar="NAME", help="this variant (repeatable)"
+    )
+    sweep.add_argument("--metric", choices=METRIC_KEYS, help="rank by this (scan_max_abs_e)")
+    sweep.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="local processes (default: one per core; 0: in this process)",
+    )
+    sweep.add_argument(
+        "--dask",
+        metavar="ADDRESS",
+        help="run on the Dask scheduler at ADDRESS, or 'local' for a LocalCluster",
+    )
+    sweep.add_argument("--out", metavar="DIR", help="output folder (default out/<scenario>_sweep)")
+    add_python(sweep)
+    sweep.set_defaults(handler=command_sweep)
 
     check = commands.add_parser("check", help="validate a spec without running it")
     with_spec(check, optional=False)

@@ -25,7 +25,7 @@ import numpy as np
 from blocks import Block, BuildError, LtvffError, Results, Spec, System
 from blocks.spec import overlay
 
-SECTIONS = ("study", "variants")
+SECTIONS = ("study", "variants", "sweep")
 STUDY_KEYS = ("error", "feedforward", "setpoint", "scan_interval", "T_w", "plant", "exaggeration")
 
 

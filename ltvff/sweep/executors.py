@@ -1,0 +1,179 @@
+"""Where a sweep's runs execute: this process, a pool of local processes, or a Dask cluster.
+
+Each executor yields one row per run as the runs finish (in any order). A run whose worker
+dies is retried once on its own; if its worker dies again it is recorded as lost.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+from collections import deque
+from collections.abc import Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any, Protocol
+
+from blocks import BuildError
+
+from .plan import PlannedRun
+from .worker import SweepBase, empty_row, run_one
+
+LOST = "worker lost: its process died during this run (killed, out of memory or crashed)"
+
+
+class Executor(Protocol):
+    """Runs planned runs and yields their rows as they finish."""
+
+    workers: int
+
+    def run(self, base: SweepBase, runs: Sequence[PlannedRun]) -> Iterator[dict[str, Any]]:
+        """Rows of `runs`, in the order they finish."""
+        ...
+
+
+class InProcess:
+    """Every run in this process, one after the other (debugging, or one core)."""
+
+    workers = 1
+
+    def run(self, base: SweepBase, runs: Sequence[PlannedRun]) -> Iterator[dict[str, Any]]:
+        for run in runs:
+            yield run_one(base, run)
+
+
+_WORKER_BASE: SweepBase | None = None
+
+
+def _start_worker(base: SweepBase) -> None:
+    global _WORKER_BASE
+    _WORKER_BASE = base
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the sweep, not each worker
+
+
+def _run_in_worker(run: PlannedRun) -> dict[str, Any]:
+    assert _WORKER_BASE is not None
+    return run_one(_WORKER_BASE, run)
+
+
+def _context() -> multiprocessing.context.BaseContext:
+    """fork where there is one: workers start at once with the parent's compiled loops."""
+    methods = multiprocessing.get_all_start_methods()
+    return multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+
+
+class Processes:
+    """A pool of local worker processes (default: one per core), a bounded number of runs in
+    flight so that rows stream back and a dead worker costs only the runs it held."""
+
+    def __init__(self, workers: int | None = None) -> None:
+        if workers is not None and (isinstance(workers, bool) or workers < 1):
+            raise BuildError(
+                f"must be a positive number of processes, got {workers!r}", "--workers"
+            )
+        self.workers = workers or os.cpu_count() or 1
+
+    def run(self, base: SweepBase, runs: Sequence[PlannedRun]) -> Iterator[dict[str, Any]]:
+        pending: deque[PlannedRun] = deque(runs)
+        suspects: deque[PlannedRun] = deque()  # in flight when a worker died: rerun alone
+        while pending or suspects:
+            others = set(multiprocessing.active_children())
+            pool = ProcessPoolExecutor(
+                self.workers, mp_context=_context(), initializer=_start_worker, initargs=(base,)
+            )
+            try:
+                yield from self._drain(pool, pending, suspects)
+            except BaseException:
+                pool.shutdown(wait=False, cancel_futures=True)
+                for child in set(multiprocessing.active_children()) - others:
+                    child.terminate()  # the pool's workers: an interrupt stops their runs too
+                raise
+            pool.shutdown(wait=True)
+
+    def _drain(
+        self,
+        pool: ProcessPoolExecutor,
+        pending: deque[PlannedRun],
+        suspects: deque[PlannedRun],
+    ) -> Iterator[dict[str, Any]]:
+        """Run until the queues are empty or the pool breaks (a worker died)."""
+        in_flight: dict[Future[dict[str, Any]], tuple[PlannedRun, bool]] = {}
+        broken = False
+        while in_flight or (not broken and (pending or suspects)):
+            while not broken and not in_flight and suspects:
+                run = suspects.popleft()
+                in_flight[pool.submit(_run_in_worker, run)] = (run, True)
+            while not broken and not suspects and pending and len(in_flight) < 2 * self.workers:
+                run = pending.popleft()
+                in_flight[pool.submit(_run_in_worker, run)] = (run, False)
+            done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
+            for future in done:
+                run, alone = in_flight.pop(future)
+                try:
+                    yield future.result()
+                except BrokenProcessPool:
+                    broken = True
+                    if alone:
+                        yield empty_row(run, "lost", LOST)
+                    else:
+                        suspects.append(run)
+
+
+class Dask:
+    """Runs on a Dask distributed cluster: `address` of its scheduler, or "local" for a
+    LocalCluster of `workers` single-threaded processes on this machine."""
+
+    def __init__(self, address: str, workers: int | None = None) -> None:
+        try:
+            import dask.distributed  # noqa: F401
+        except ImportError:
+            raise BuildError(
+                "Dask is not installed: pip install 'ltvff[dask]' (dask[distributed])", "--dask"
+            ) from None
+        self.address = address
+        self.workers = workers or os.cpu_count() or 1
+
+    def _client(self) -> Any:
+        from dask.distributed import Client, LocalCluster
+
+        if self.address == "local":
+            cluster = LocalCluster(
+                n_workers=self.workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs="error",
+            )
+            return Client(cluster)
+        try:
+            return Client(self.address, timeout=10)
+        except (OSError, TimeoutError) as exc:
+            raise BuildError(
+                f"cannot reach the Dask scheduler at {self.address!r}: {exc}", "--dask"
+            ) from None
+
+    def run(self, base: SweepBase, runs: Sequence[PlannedRun]) -> Iterator[dict[str, Any]]:
+        from dask.distributed import as_completed
+
+        client = self._client()
+        try:
+            if self.address != "local":
+                self.workers = max(len(client.scheduler_info().get("workers", {})), 1)
+            shared = client.scatter(base, broadcast=True)
+            futures = {client.submit(run_one, shared, run, pure=False): run for run in runs}
+            for future in as_completed(futures):
+                run = futures[future]
+                try:
+                    yield future.result()
+                except (
+                    Exception
+                ) as exc:  # KilledWorker, transport errors: recorded, the sweep goes on
+                    lost = type(exc).__name__ == "KilledWorker"
+                    yield empty_row(run, "lost" if lost else "failed", f"{LOST if lost else exc}")
+                future.release()
+        finally:
+            cluster = client.cluster
+            client.close()
+            if self.address == "local" and cluster is not None:
+                cluster.close()

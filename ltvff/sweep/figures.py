@@ -1,0 +1,173 @@
+"""The figure of a sweep: the metric against a 1-D grid (a line per variant), a heat map over a
+2-D grid (a panel per variant), the metric against each key of a random sweep, or a bar per
+variant. Failed runs leave gaps (grey cells in a heat map)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.colors import LogNorm
+from matplotlib.figure import Figure
+
+from ltvff.figures import save
+
+if TYPE_CHECKING:
+    from .job import SweepResult
+
+FIGURE = "sweep.png"
+NM = 1e9
+
+
+def _label(metric: str) -> str:
+    return f"{metric} [nm]"
+
+
+def _numeric(values: Sequence[Any]) -> bool:
+    return all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
+
+
+def _metric(rows: list[dict[str, Any]], metric: str) -> float:
+    """The metric of the one finished row among `rows`, NaN when it failed."""
+    ok = [row[metric] for row in rows if row["status"] == "ok"]
+    return ok[0] * NM if ok else math.nan
+
+
+def _by_variant(result: SweepResult) -> dict[str | None, list[dict[str, Any]]]:
+    groups: dict[str | None, list[dict[str, Any]]] = {}
+    for row in result.rows:
+        groups.setdefault(row.get("variant"), []).append(row)
+    return groups
+
+
+def _axis_positions(ax: Axes, values: Sequence[Any], key: str, which: str) -> np.ndarray:
+    """Numbers on the axis when the values are numbers (log when they span 100x), else ticks."""
+    if _numeric(values):
+        spread = min(values) > 0 and max(values) >= 100 * min(values)
+        if spread:
+            getattr(ax, f"set_{which}scale")("log")
+        getattr(ax, f"set_{which}label")(key)
+        return np.asarray(values, dtype=float)
+    positions = np.arange(len(values), dtype=float)
+    getattr(ax, f"set_{which}ticks")(positions, [str(v) for v in values])
+    getattr(ax, f"set_{which}label")(key)
+    return positions
+
+
+def _line(result: SweepResult) -> Figure:
+    axis, metric = result.plan.grid[0], result.plan.metric
+    figure = Figure(figsize=(7, 4.2), layout="constrained")
+    ax = figure.add_subplot()
+    x = _axis_positions(ax, axis.values, axis.key, "x")
+    for variant, rows in _by_variant(result).items():
+        y = [_metric([r for r in rows if r[axis.key] == v], metric) for v in axis.values]
+        ax.plot(x, y, "o-", label=variant or result.plan.metric)
+    ax.set_yscale("log")
+    ax.set_ylabel(_label(metric))
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{metric} against {axis.key}")
+    return figure
+
+
+def _heat_map(result: SweepResult) -> Figure:
+    first, second = result.plan.grid
+    metric = result.plan.metric
+    groups = _by_variant(result)
+    figure = Figure(figsize=(5.2 * len(groups) + 1, 4.4), layout="constrained")
+    tables = {}
+    for variant, rows in groups.items():
+        tables[variant] = np.array(
+            [
+                [
+                    _metric([r for r in rows if r[first.key] == a and r[second.key] == b], metric)
+                    for a in first.values
+                ]
+                for b in second.values
+            ]
+        )
+    finite = np.concatenate([t[np.isfinite(t)] for t in tables.values()])
+    norm = LogNorm(finite.min(), finite.max()) if finite.size and finite.min() > 0 else None
+    for i, (variant, table) in enumerate(tables.items()):
+        ax = figure.add_subplot(1, len(tables), i + 1)
+        ax.set_facecolor("#cccccc")  # failed runs
+        mesh = ax.pcolormesh(table, norm=norm, cmap="viridis")
+        ax.set_xticks(np.arange(len(first.values)) + 0.5, [_tick(v) for v in first.values])
+        ax.set_yticks(np.arange(len(second.values)) + 0.5, [_tick(v) for v in second.values])
+        ax.set_xlabel(first.key)
+        ax.set_ylabel(second.key)
+        ax.set_title(variant or metric, fontsize=9)
+        if table.size <= 144:
+            for (row, col), value in np.ndenumerate(table):
+                text = "failed" if not math.isfinite(value) else f"{value:.3g}"
+                ax.text(
+                    col + 0.5, row + 0.5, text, ha="center", va="center", fontsize=7, color="white"
+                )
+    figure.colorbar(mesh, ax=figure.axes, label=_label(metric))
+    return figure
+
+
+def _tick(value: Any) -> str:
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
+def _scatter(result: SweepResult) -> Figure:
+    axes, metric = result.plan.random, result.plan.metric
+    figure = Figure(figsize=(4.2 * len(axes) + 1, 4), layout="constrained")
+    for i, axis in enumerate(axes):
+        ax = figure.add_subplot(1, len(axes), i + 1, sharey=figure.axes[0] if i else None)
+        for variant, rows in _by_variant(result).items():
+            done = [r for r in rows if r["status"] == "ok"]
+            ax.plot(
+                [r[axis.key] for r in done],
+                [r[metric] * NM for r in done],
+                ".",
+                label=variant or metric,
+            )
+        ax.set_xscale("log" if axis.log else "linear")
+        ax.set_yscale("log")
+        ax.set_xlabel(axis.key)
+        ax.grid(True, which="both", alpha=0.3)
+    figure.axes[0].set_ylabel(_label(metric))
+    figure.axes[0].legend(fontsize=8)
+    return figure
+
+
+def _bars(result: SweepResult) -> Figure:
+    metric = result.plan.metric
+    figure = Figure(figsize=(7, 4), layout="constrained")
+    ax = figure.add_subplot()
+    groups = _by_variant(result)
+    heights = [_metric(rows, metric) for rows in groups.values()]
+    ax.bar([str(v) for v in groups], heights)
+    ax.set_yscale("log")
+    ax.set_ylabel(_label(metric))
+    ax.tick_params(axis="x", labelrotation=30)
+    return figure
+
+
+def sweep_figure(result: SweepResult) -> Figure | None:
+    """The figure that suits the sweep's shape, or None (a grid with random draws, 3+ axes,
+    or no finished run)."""
+    plan = result.plan
+    if not any(row["status"] == "ok" for row in result.rows):
+        return None
+    if plan.random and not plan.grid:
+        return _scatter(result)
+    if plan.random:
+        return None
+    if len(plan.grid) == 1:
+        return _line(result)
+    if len(plan.grid) == 2:
+        return _heat_map(result)
+    return _bars(result) if not plan.grid else None
+
+
+def save_sweep_figure(result: SweepResult) -> Path | None:
+    """sweep.png in the sweep's folder, when the sweep has a figure."""
+    figure = sweep_figure(result)
+    return None if figure is None else save(figure, result.out / FIGURE)

@@ -1,0 +1,224 @@
+"""A sweep end to end: check the plan against the spec, compile once, skip what a previous
+attempt finished, run the rest on an executor, record each row as it arrives, rank, plot."""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from blocks import BuildError, LtvffError, Spec, block_type
+from blocks.spec import SIM_KEYS, set_dotted
+from ltvff.metrics import METRIC_KEYS
+from ltvff.study import STUDY_KEYS, variants
+
+from .executors import Executor, Processes
+from .plan import PlannedRun, SweepPlan
+from .progress import SweepProgress
+from .store import SweepStore, spec_digest
+from .worker import TIMING_COLUMNS, SweepBase
+
+BEST = 5
+
+
+@dataclass
+class SweepResult:
+    """The rows of a sweep (plan order), where they were written, and how fast it went."""
+
+    plan: SweepPlan
+    rows: list[dict[str, Any]]
+    out: Path
+    files: list[Path] = field(default_factory=list)
+    resumed: int = 0
+    elapsed_s: float = 0.0
+    workers: int = 1
+
+    def column(self, name: str) -> np.ndarray:
+        """One column over every row (NaN where a failed run has no metric)."""
+        if self.rows and name not in self.rows[0]:
+            raise KeyError(f"no column {name!r}; columns: {', '.join(self.rows[0])}")
+        return np.array([row.get(name) for row in self.rows])
+
+    def best(self, n: int = BEST, metric: str | None = None) -> list[dict[str, Any]]:
+        """The n finished runs with the smallest metric (default: the plan's)."""
+        metric = metric or self.plan.metric
+        done = [row for row in self.rows if row["status"] == "ok" and math.isfinite(row[metric])]
+        return sorted(done, key=lambda row: row[metric])[:n]
+
+    def counts(self) -> dict[str, int]:
+        """Rows per status."""
+        found: dict[str, int] = {}
+        for row in self.rows:
+            found[row["status"]] = found.get(row["status"], 0) + 1
+        return found
+
+
+def columns(plan: SweepPlan) -> list[str]:
+    """The table's columns: identity, swept values, outcome, metrics, timing."""
+    head = ["run", "key"] + (["variant"] if plan.variants else [])
+    tail = ["status", "error", *METRIC_KEYS, "samples", *TIMING_COLUMNS, "loop_reused", "worker"]
+    return head + list(plan.keys) + tail
+
+
+def _table_at(data: dict[str, Any], parts: Sequence[str]) -> Any:
+    node: Any = data
+    for part in parts:
+        node = node[part]
+    return node
+
+
+def key_problem(spec: Spec, key: str) -> str | None:
+    """Why `key` cannot be set in `spec` (a missing table, an undeclared parameter), or None."""
+    parts = key.split(".")
+    try:
+        set_dotted(copy.deepcopy(spec.data), key, 0.0)
+    except BuildError as exc:
+        return exc.message
+    table, leaf = _table_at(spec.data, parts[:-1]), parts[-1]
+    if parts[0] == "sim" and len(parts) == 2 and leaf not in SIM_KEYS:
+        return f"sim has no key {leaf!r}; valid: {', '.join(SIM_KEYS)}"
+    if parts[0] == "study" and len(parts) == 2 and leaf not in STUDY_KEYS:
+        return f"study has no key {leaf!r}; valid: {', '.join(STUDY_KEYS)}"
+    kind = table.get("type") if isinstance(table, dict) and "blocks" in parts[:-1] else None
+    if not isinstance(kind, str) or leaf in ("type", "rate"):
+        return None
+    try:
+        declared = block_type(kind).declared_params()
+    except LtvffError:
+        return None  # a subsystem or an unknown type: building the spec reports it
+    if leaf not in declared:
+        return f"a {kind} block has no parameter {leaf!r}; parameters: {', '.join(declared)}"
+    return None
+
+
+def _bases(spec: Spec, plan: SweepPlan) -> dict[str | None, Spec]:
+    """The spec of each variant the plan runs (the spec itself when none)."""
+    if not plan.variants:
+        return {None: spec}
+    declared = variants(spec)
+    for name in plan.variants:
+        if name not in declared:
+            raise BuildError(f"no variant {name!r}; declared: {', '.join(declared)}", "--variant")
+    return {name: declared[name] for name in plan.variants}
+
+
+def check_plan(spec: Spec, plan: SweepPlan) -> None:
+    """Every swept key settable in at least one of the swept specs; [study] present."""
+    if "study" not in spec.data:
+        raise BuildError("a sweep measures the [study] error signal; the spec has none", "study")
+    bases = _bases(spec, plan)
+    for key in plan.keys:
+        problems = [key_problem(base, key) for base in bases.values()]
+        if all(problems):
+            raise BuildError(str(problems[0]), key)
+
+
+def _warm(base: SweepBase, runs: Sequence[PlannedRun]) -> None:
+    """Build the first run of each variant here, so that workers find the loop compiled."""
+    first: dict[str | None, PlannedRun] = {}
+    for run in runs:
+        first.setdefault(run.variant, run)
+    for run in first.values():
+        with contextlib.suppress(LtvffError):  # it fails again in its worker, with its row
+            base.spec_for(run).build(base.mode)
+
+
+def run_sweep(
+    spec: Spec,
+    plan: SweepPlan,
+    out: str | Path,
+    executor: Executor | None = None,
+    mode: str = "compiled",
+    progress: bool | None = None,
+    report: Callable[[str], None] = print,
+) -> SweepResult:
+    """Run every planned run not already finished in `out`; rows written as they arrive."""
+    started = time.perf_counter()
+    check_plan(spec, plan)
+    executor = executor or Processes()
+    base = SweepBase(spec, mode)
+    store = SweepStore(Path(out), columns(plan))
+    finished = store.open(
+        {
+            "scenario": spec.name,
+            "source": spec.source,
+            "mode": mode,
+            "spec_digest": spec_digest(spec.data, mode),
+            "plan": plan.describe(),
+            "spec": spec.data,
+        }
+    )
+    todo = [run for run in plan.runs if run.key not in finished]
+    resumed = len(plan.runs) - len(todo)
+    if resumed:
+        report(f"{resumed} of {len(plan.runs)} runs already finished in {out}: skipped")
+    _warm(base, todo)
+    meter = SweepProgress(len(todo), enabled=progress)
+    try:
+        if todo:
+            for row in executor.run(base, todo):
+                store.add(row)
+                meter.update(row)
+    finally:
+        meter.finish()
+        store.close()
+    keys = {run.key for run in plan.runs}
+    rows = [row for row in store.sorted_rows() if row["key"] in keys]
+    files = [store.out / name for name in ("sweep.json", "runs.jsonl", "runs.csv")]
+    if (store.out / "runs.parquet").exists():
+        files.append(store.out / "runs.parquet")
+    result = SweepResult(
+        plan, rows, store.out, files, resumed, time.perf_counter() - started, executor.workers
+    )
+    from .figures import save_sweep_figure
+
+    figure = save_sweep_figure(result)
+    if figure is not None:
+        result.files.append(figure)
+    report(summary(result))
+    return result
+
+
+def _values_text(row: dict[str, Any], plan: SweepPlan) -> str:
+    shown = [f"variant={row['variant']}"] if plan.variants else []
+    shown += [f"{key}={_short(row[key])}" for key in plan.keys]
+    return ", ".join(shown)
+
+
+def _short(value: Any) -> str:
+    return f"{value:.6g}" if isinstance(value, float) else str(value)
+
+
+def summary(result: SweepResult, n: int = BEST) -> str:
+    """Counts, speed, the best runs and the first failures, as printed by `ltvff sweep`."""
+    counts = result.counts()
+    ran = len(result.rows) - result.resumed
+    lines = [
+        f"{len(result.rows)} runs ({', '.join(f'{v} {k}' for k, v in counts.items())}); "
+        f"{ran} ran in {result.elapsed_s:.1f} s on {result.workers} workers "
+        f"({ran / max(result.elapsed_s, 1e-9):.1f} runs/s)"
+    ]
+    metric = result.plan.metric
+    best = result.best(n)
+    if best:
+        lines.append(f"best {len(best)} by {metric}:")
+        lines += [
+            f"  {i}. {row[metric] * 1e9:.4g} nm  run {row['run']}: {_values_text(row, result.plan)}"
+            for i, row in enumerate(best, 1)
+        ]
+    failures = [row for row in result.rows if row["status"] != "ok"]
+    for row in failures[:3]:
+        lines.append(
+            f"  run {row['run']} {row['status']} ({_values_text(row, result.plan)}): {row['error']}"
+        )
+    if len(failures) > 3:
+        lines.append(f"  ... {len(failures) - 3} more not ok: see the error column")
+    lines.append("wrote " + ", ".join(str(path) for path in result.files))
+    return "\n".join(lines)

@@ -1,0 +1,144 @@
+"""A sweep's folder: sweep.json (what it is), runs.jsonl (each row appended as it arrives: a
+restart reads it to skip finished runs), and runs.csv / runs.parquet rewritten atomically
+every few seconds and at the end, for pandas or polars."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import os
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from blocks import BuildError
+from blocks.files import atomic_write, write_text_atomic
+
+MANIFEST, JOURNAL, CSV, PARQUET = "sweep.json", "runs.jsonl", "runs.csv", "runs.parquet"
+FINISHED = ("ok", "failed", "diverged")  # a lost run is run again on restart
+REWRITE_EVERY_S = 2.0
+
+
+def spec_digest(data: Mapping[str, Any], mode: str) -> str:
+    """What decides a run's numbers besides its own values: the spec and the mode."""
+    text = json.dumps({"spec": data, "mode": mode}, sort_keys=True, default=repr)
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+def _plain(value: Any) -> Any:
+    """A table cell: scalars as they are, anything else as JSON text."""
+    if value is None or isinstance(value, bool | int | float | str):
+        return value
+    return json.dumps(value)
+
+
+class SweepStore:
+    """The files of one sweep in `out`; rows by run key."""
+
+    def __init__(self, out: Path, columns: Sequence[str]) -> None:
+        self.out = Path(out)
+        self.columns = list(columns)
+        self.rows: dict[str, dict[str, Any]] = {}
+        self._journal: io.TextIOWrapper | None = None
+        self._written = 0.0
+
+    def open(self, manifest: dict[str, Any]) -> dict[str, dict[str, Any]]:
+        """Start or resume: the finished rows already in `out` (same spec and mode only)."""
+        self.out.mkdir(parents=True, exist_ok=True)
+        previous = self.out / MANIFEST
+        if previous.exists():
+            try:
+                old = json.loads(previous.read_text())
+            except (OSError, json.JSONDecodeError):
+                old = {}
+            if old.get("spec_digest") != manifest["spec_digest"]:
+                raise BuildError(
+                    f"{self.out} holds a sweep of another spec or mode; give another --out "
+                    "or delete that folder",
+                    "--out",
+                )
+        write_text_atomic(previous, json.dumps(manifest, indent=2, default=repr) + "\n")
+        for row in self._read_journal():
+            if row.get("status") in FINISHED:
+                self.rows[row["key"]] = row
+        self._journal = (self.out / JOURNAL).open("a", encoding="utf-8")
+        return dict(self.rows)
+
+    def _read_journal(self) -> Iterable[dict[str, Any]]:
+        path = self.out / JOURNAL
+        if not path.exists():
+            return
+        for line in path.read_text(encoding="utf-8").splitlines():
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # the torn last line of a killed sweep: that run is done again
+            if isinstance(row, dict) and "key" in row:
+                yield row
+
+    def add(self, row: dict[str, Any]) -> None:
+        """Record a row: appended to the journal at once, tables rewritten every few seconds."""
+        assert self._journal is not None, "open() the store first"
+        self.rows[row["key"]] = row
+        self._journal.write(json.dumps(row) + "\n")
+        self._journal.flush()
+        if time.monotonic() - self._written > REWRITE_EVERY_S:
+            self.write_tables()
+
+    def sorted_rows(self) -> list[dict[str, Any]]:
+        """Every row, in plan order."""
+        return sorted(self.rows.values(), key=lambda row: row["run"])
+
+    def write_tables(self) -> list[Path]:
+        """runs.csv, and runs.parquet when pyarrow is installed; each replaced atomically."""
+        self._written = time.monotonic()
+        if self._journal is not None:
+            os.fsync(self._journal.fileno())
+        rows = self.sorted_rows()
+        written = [self._write_csv(rows)]
+        try:
+            import pyarrow  # noqa: F401
+        except ImportError:
+            return written
+        written.append(self._write_parquet(rows))
+        return written
+
+    def _write_csv(self, rows: list[dict[str, Any]]) -> Path:
+        text = io.StringIO()
+        writer = csv.writer(text)
+        writer.writerow(self.columns)
+        for row in rows:
+            writer.writerow([_csv_cell(row.get(column)) for column in self.columns])
+        return write_text_atomic(self.out / CSV, text.getvalue())
+
+    def _write_parquet(self, rows: list[dict[str, Any]]) -> Path:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        arrays = {}
+        for column in self.columns:
+            cells = [_plain(row.get(column)) for row in rows]
+            try:
+                arrays[column] = pa.array(cells)
+            except (pa.ArrowInvalid, pa.ArrowTypeError):  # mixed kinds: keep them as text
+                arrays[column] = pa.array([None if c is None else str(c) for c in cells])
+        with atomic_write(self.out / PARQUET, suffix=".parquet") as tmp:
+            pq.write_table(pa.table(arrays), tmp)
+        return self.out / PARQUET
+
+    def close(self) -> None:
+        """Write the tables a last time and close the journal."""
+        if self._journal is not None:
+            self.write_tables()
+            self._journal.close()
+            self._journal = None
+
+
+def _csv_cell(value: Any) -> Any:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return ""
+    return _plain(value)

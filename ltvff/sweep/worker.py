@@ -1,0 +1,101 @@
+"""One run of a sweep, wherever it executes: the spec with the run's values set, built (the
+compiled loop is reused from the worker's previous runs), run and measured into one row."""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import socket
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from blocks import LtvffError, Spec
+from blocks.spec import set_dotted
+from ltvff.jobs import measure
+from ltvff.metrics import METRIC_KEYS
+from ltvff.study import StudySettings, study_settings, variants
+
+from .plan import PlannedRun
+
+STATUSES = ("ok", "failed", "diverged", "lost")
+TIMING_COLUMNS = ("build_s", "compile_s", "run_s", "total_s")
+
+
+@dataclass
+class SweepBase:
+    """The spec a sweep varies, with its variants resolved once per worker."""
+
+    spec: Spec
+    mode: str = "compiled"
+    _variants: dict[str | None, Spec] = field(default_factory=dict, repr=False)
+
+    def spec_for(self, run: PlannedRun) -> Spec:
+        """The run's spec: its variant (or the base) with the run's values set."""
+        if run.variant not in self._variants:
+            chosen = self.spec if run.variant is None else variants(self.spec)[run.variant]
+            self._variants[run.variant] = chosen
+        base = self._variants[run.variant]
+        data = copy.deepcopy(base.data)
+        for key, value in run.values.items():
+            set_dotted(data, key, value)
+        return Spec(data, base.source, base.extra_sections)
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"spec": self.spec, "mode": self.mode}  # workers resolve variants themselves
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(**state)  # type: ignore[misc]
+
+
+def worker_name() -> str:
+    """host:pid of this process."""
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def empty_row(run: PlannedRun, status: str, error: str) -> dict[str, Any]:
+    """A row of a run that produced no measurement (failed, diverged or lost)."""
+    return {
+        "run": run.index,
+        "key": run.key,
+        "variant": run.variant,
+        **run.values,
+        "status": status,
+        "error": error,
+        **dict.fromkeys(METRIC_KEYS, math.nan),
+        "samples": 0,
+        **dict.fromkeys(TIMING_COLUMNS, math.nan),
+        "loop_reused": None,
+        "worker": worker_name(),
+    }
+
+
+def _settings(spec: Spec) -> StudySettings:
+    if "study" not in spec.data:
+        raise LtvffError("a sweep measures the [study] error signal; the spec has none", "study")
+    return study_settings(spec)
+
+
+def run_one(base: SweepBase, run: PlannedRun) -> dict[str, Any]:
+    """Build, run and measure one planned run; a failure is a row with its error, never an
+    exception (a bug in a block must not stop the other runs either)."""
+    started = time.perf_counter()
+    try:
+        spec = base.spec_for(run)
+        outcome = measure(spec, _settings(spec), base.mode)
+    except LtvffError as exc:
+        row = empty_row(run, "failed", str(exc))
+    except Exception as exc:  # a bug in a block: recorded in the row, the sweep goes on
+        row = empty_row(run, "failed", f"{type(exc).__name__}: {exc}")
+    else:
+        status = "diverged" if outcome.error is not None else "ok"
+        row = empty_row(run, status, outcome.error or "")
+        results, system = outcome.results, outcome.system
+        assert results is not None and system is not None
+        row.update(outcome.metrics or {})
+        row.update(results.metadata.get("timing", {}))
+        row["samples"] = results.samples
+        row["loop_reused"] = system.loop_reused
+    row["total_s"] = time.perf_counter() - started
+    return row
