@@ -198,9 +198,7 @@ _LOADED: dict[tuple[str, bool], Loop] = {}
 _LOCK = threading.Lock()
 
 
-def load_loop(
-    source: str, layouts: Sequence[BlockLayout], python: bool
-) -> tuple[Loop, str, bool]:
+def load_loop(source: str, layouts: Sequence[BlockLayout], python: bool) -> tuple[Loop, str, bool]:
     """The chunk function of this source (njit with disk cache, or plain Python), its key,
     and whether this process had it already (a rebuild with new numbers reuses it). numba
     compiles it at its first call."""

@@ -15,6 +15,8 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Protocol
 
+import threadpoolctl
+
 from blocks import BuildError
 
 from .plan import PlannedRun
@@ -50,6 +52,9 @@ def _start_worker(base: SweepBase) -> None:
     global _WORKER_BASE
     _WORKER_BASE = base
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the sweep, not each worker
+    # One BLAS thread per worker: the pools of OpenBLAS threads of several processes spin on
+    # the same cores and made every run 3x slower (the runs' matrices are small anyway).
+    threadpoolctl.threadpool_limits(1)
 
 
 def _run_in_worker(run: PlannedRun) -> dict[str, Any]:

@@ -13,6 +13,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
+from matplotlib.ticker import FormatStrFormatter
 
 from ltvff.figures import save
 
@@ -21,6 +22,8 @@ if TYPE_CHECKING:
 
 FIGURE = "sweep.png"
 NM = 1e9
+MAX_TICKS = 10
+PLAIN = FormatStrFormatter("%.3g")
 
 
 def _label(metric: str) -> str:
@@ -78,7 +81,7 @@ def _heat_map(result: SweepResult) -> Figure:
     first, second = result.plan.grid
     metric = result.plan.metric
     groups = _by_variant(result)
-    figure = Figure(figsize=(5.2 * len(groups) + 1, 4.4), layout="constrained")
+    figure = Figure(figsize=(5.2 * len(groups) + 1, 4.4))
     tables = {}
     for variant, rows in groups.items():
         tables[variant] = np.array(
@@ -96,8 +99,8 @@ def _heat_map(result: SweepResult) -> Figure:
         ax = figure.add_subplot(1, len(tables), i + 1)
         ax.set_facecolor("#cccccc")  # failed runs
         mesh = ax.pcolormesh(table, norm=norm, cmap="viridis")
-        ax.set_xticks(np.arange(len(first.values)) + 0.5, [_tick(v) for v in first.values])
-        ax.set_yticks(np.arange(len(second.values)) + 0.5, [_tick(v) for v in second.values])
+        _ticks(ax.set_xticks, first.values)
+        _ticks(ax.set_yticks, second.values)
         ax.set_xlabel(first.key)
         ax.set_ylabel(second.key)
         ax.set_title(variant or metric, fontsize=9)
@@ -107,8 +110,17 @@ def _heat_map(result: SweepResult) -> Figure:
                 ax.text(
                     col + 0.5, row + 0.5, text, ha="center", va="center", fontsize=7, color="white"
                 )
-    figure.colorbar(mesh, ax=figure.axes, label=_label(metric))
+    bar = figure.colorbar(mesh, ax=figure.axes, label=_label(metric))
+    bar.ax.yaxis.set_major_formatter(PLAIN)  # plain numbers: no mathtext to lay out
+    bar.ax.yaxis.set_minor_formatter(PLAIN)
     return figure
+
+
+def _ticks(set_ticks: Any, values: Sequence[Any]) -> None:
+    """Cell-centred tick labels, at most MAX_TICKS of them."""
+    step = math.ceil(len(values) / MAX_TICKS)
+    shown = range(0, len(values), step)
+    set_ticks([i + 0.5 for i in shown], [_tick(values[i]) for i in shown])
 
 
 def _tick(value: Any) -> str:
