@@ -4,7 +4,7 @@ runs each named by a stable key (so a restarted sweep knows what it has done).
     --grid blocks.ff.omega_s=1500,2000,2500     values are TOML values (strings may go bare)
     --grid blocks.ff.advance=0:1e-4:5           LO:HI:N evenly spaced, LO:HI:N:log log-spaced
     --random blocks.plant.E=1.9e11:2.3e11       uniform in [LO, HI]; LO:HI:log log-uniform;
-                                                two integers draw integers in [LO, HI]
+                                                LO:HI:int integers in [LO, HI]
 
 The runs are variants x grid points x random draws; the same draws serve every grid point and
 variant (common random numbers: differences between them are not sampling noise).
@@ -13,7 +13,7 @@ In a spec file:
 
     [sweep]
     grid = { "blocks.ff.omega_s" = [1500.0, 2000.0] }
-    random = { "blocks.plant.E" = [1.9e11, 2.3e11] }   # or [LO, HI, "log"]
+    random = { "blocks.plant.E" = [1.9e11, 2.3e11] }   # or [LO, HI, "log"], [LO, HI, "int"]
     samples = 20
     seed = 0
     variants = true            # or a list of variant names
@@ -41,7 +41,8 @@ DEFAULT_METRIC = "scan_max_abs_e"
 SWEEP_KEYS = ("grid", "random", "samples", "seed", "variants", "metric")
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _RANGE = re.compile(rf"^({_NUMBER}):({_NUMBER}):(\d+)(?::(log))?$")
-_INTERVAL = re.compile(rf"^({_NUMBER}):({_NUMBER})(?::(log))?$")
+_INTERVAL = re.compile(rf"^({_NUMBER}):({_NUMBER})(?::(log|int))?$")
+DISTRIBUTIONS = ("linear", "log", "int")
 
 
 @dataclass(frozen=True)
@@ -121,7 +122,17 @@ class SweepPlan:
         return {
             "grid": {axis.key: list(axis.values) for axis in self.grid},
             "random": {
-                axis.key: [axis.low, axis.high, "log" if axis.log else "linear"]
+                axis.key: [
+                    axis.low,
+                    axis.high,
+                    "int"
+                    if axis.integer
+                    else "int"
+                    if axis.integer
+                    else "log"
+                    if axis.log
+                    else "linear",
+                ]
                 for axis in self.random
             },
             "samples": self.samples,
@@ -181,23 +192,27 @@ def grid_axis(key: str, values: Sequence[Any], where: str) -> GridAxis:
 
 
 def parse_random(text: str) -> RandomAxis:
-    """'KEY=LO:HI' or 'KEY=LO:HI:log' as a random axis."""
+    """'KEY=LO:HI', 'KEY=LO:HI:log' or 'KEY=LO:HI:int' as a random axis."""
     key, raw = _split_assignment(text, "--random")
     found = _INTERVAL.match(raw)
     if not found:
-        raise BuildError(f"must read KEY=LO:HI or KEY=LO:HI:log, got {text!r}", "--random")
-    integer = not found[3] and all(re.fullmatch(r"[-+]?\d+", found[i]) for i in (1, 2))
-    return random_axis(key, [float(found[1]), float(found[2])], bool(found[3]), integer, "--random")
+        raise BuildError(
+            f"must read KEY=LO:HI, KEY=LO:HI:log or KEY=LO:HI:int, got {text!r}", "--random"
+        )
+    return random_axis(key, [float(found[1]), float(found[2])], found[3] or "linear", "--random")
 
 
-def random_axis(
-    key: str, bounds: Sequence[Any], log: bool, integer: bool, where: str
-) -> RandomAxis:
-    """A random axis over [LO, HI], checked: finite, LO < HI, positive for log."""
+def random_axis(key: str, bounds: Sequence[Any], distribution: str, where: str) -> RandomAxis:
+    """A random axis over [LO, HI], checked: finite, LO < HI, positive for log, whole for int."""
     low, high = (float(b) for b in bounds)
+    log, integer = distribution == "log", distribution == "int"
     if not (math.isfinite(low) and math.isfinite(high) and low < high) or (log and low <= 0):
         raise BuildError(
             f"needs finite LO < HI (LO > 0 for log), got [{low:g}, {high:g}]", f"{where} {key}"
+        )
+    if integer and not (low.is_integer() and high.is_integer()):
+        raise BuildError(
+            f"int draws need whole LO and HI, got [{low:g}, {high:g}]", f"{where} {key}"
         )
     return RandomAxis(key, low, high, log, integer)
 
@@ -282,9 +297,6 @@ def _declared_random(key: str, value: Any) -> RandomAxis:
         and len(value) in (2, 3)
         and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value[:2])
     )
-    if not numbers or (len(value) == 3 and value[2] not in ("log", "linear")):
-        raise BuildError(f'must be [LO, HI] or [LO, HI, "log"], got {value!r}', where)
-    integer = len(value) == 2 and all(isinstance(v, int) for v in value)
-    return random_axis(
-        key, value[:2], len(value) == 3 and value[2] == "log", integer, "sweep.random"
-    )
+    if not numbers or (len(value) == 3 and value[2] not in DISTRIBUTIONS):
+        raise BuildError(f'must be [LO, HI] or [LO, HI, "log" | "int"], got {value!r}', where)
+    return random_axis(key, value[:2], value[2] if len(value) == 3 else "linear", "sweep.random")
