@@ -6,9 +6,12 @@ dies is retried once on its own; if its worker dies again it is recorded as lost
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import os
 import signal
+import threading
+import time
 from collections import deque
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -22,6 +25,7 @@ from blocks import BuildError
 from .plan import PlannedRun
 from .worker import SweepBase, empty_row, run_one
 
+PARENT_CHECK_S = 0.5
 LOST = "worker lost: its process died during this run (killed, out of memory or crashed)"
 
 
@@ -48,10 +52,18 @@ class InProcess:
 _WORKER_BASE: SweepBase | None = None
 
 
+def _exit_with_parent(parent: int) -> None:
+    """End this worker once its parent is gone (killed -9: no one would ever read its rows)."""
+    while os.getppid() == parent:
+        time.sleep(PARENT_CHECK_S)
+    os._exit(1)
+
+
 def _start_worker(base: SweepBase) -> None:
     global _WORKER_BASE
     _WORKER_BASE = base
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the sweep, not each worker
+    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
     # One BLAS thread per worker: the pools of OpenBLAS threads of several processes spin on
     # the same cores and made every run 3x slower (the runs' matrices are small anyway).
     threadpoolctl.threadpool_limits(1)
@@ -129,7 +141,7 @@ class Dask:
     """Runs on a Dask distributed cluster: `address` of its scheduler, or "local" for a
     LocalCluster of `workers` single-threaded processes on this machine."""
 
-    def __init__(self, address: str, workers: int | None = None) -> None:
+    def __init__(self, address: str, workers: int | None = None, timeout_s: float = 10.0) -> None:
         try:
             import dask.distributed  # noqa: F401
         except ImportError:
@@ -138,6 +150,7 @@ class Dask:
             ) from None
         self.address = address
         self.workers = workers or os.cpu_count() or 1
+        self.timeout_s = timeout_s
 
     def _client(self) -> Any:
         from dask.distributed import Client, LocalCluster
@@ -147,12 +160,12 @@ class Dask:
                 n_workers=self.workers,
                 threads_per_worker=1,
                 processes=True,
-                dashboard_address=None,
-                silence_logs="error",
+                dashboard_address=":0",  # any free port: several sweeps may run at once
+                silence_logs=logging.ERROR,
             )
             return Client(cluster)
         try:
-            return Client(self.address, timeout=10)
+            return Client(self.address, timeout=self.timeout_s)
         except (OSError, TimeoutError) as exc:
             raise BuildError(
                 f"cannot reach the Dask scheduler at {self.address!r}: {exc}", "--dask"

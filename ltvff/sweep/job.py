@@ -202,7 +202,8 @@ def summary(result: SweepResult, n: int = BEST) -> str:
     ran = len(result.rows) - result.resumed
     lines = [
         f"{len(result.rows)} runs ({', '.join(f'{v} {k}' for k, v in counts.items())}); "
-        f"{ran} ran in {result.elapsed_s:.1f} s on {result.workers} workers "
+        f"{ran} ran in {result.elapsed_s:.1f} s on {result.workers} "
+        f"worker{'s' if result.workers != 1 else ''} "
         f"({ran / max(result.elapsed_s, 1e-9):.1f} runs/s)"
     ]
     metric = result.plan.metric

@@ -3,7 +3,7 @@ runs each named by a stable key (so a restarted sweep knows what it has done).
 
     --grid blocks.ff.omega_s=1500,2000,2500     values are TOML values (strings may go bare)
     --grid blocks.ff.advance=0:1e-4:5           LO:HI:N evenly spaced, LO:HI:N:log log-spaced
-    --random blocks.plant.E=1.9e11:2.3e11       uniform in [LO, HI]; LO:HI:log log-uniform;
+    --random blocks.plant.E=1.8e10:2.2e10       uniform in [LO, HI]; LO:HI:log log-uniform;
                                                 LO:HI:int integers in [LO, HI]
 
 The runs are variants x grid points x random draws; the same draws serve every grid point and
@@ -13,7 +13,7 @@ In a spec file:
 
     [sweep]
     grid = { "blocks.ff.omega_s" = [1500.0, 2000.0] }
-    random = { "blocks.plant.E" = [1.9e11, 2.3e11] }   # or [LO, HI, "log"], [LO, HI, "int"]
+    random = { "blocks.plant.E" = [1.8e10, 2.2e10] }   # or [LO, HI, "log"], [LO, HI, "int"]
     samples = 20
     seed = 0
     variants = true            # or a list of variant names

@@ -62,11 +62,23 @@ class SweepStore:
                     "--out",
                 )
         write_text_atomic(previous, json.dumps(manifest, indent=2, default=repr) + "\n")
+        self._cut_torn_line()
         for row in self._read_journal():
             if row.get("status") in FINISHED:
                 self.rows[row["key"]] = row
         self._journal = (self.out / JOURNAL).open("a", encoding="utf-8")
         return dict(self.rows)
+
+    def _cut_torn_line(self) -> None:
+        """Drop a last line without its newline (a sweep killed mid-write), so that the next
+        row does not run on into it."""
+        path = self.out / JOURNAL
+        if not path.exists():
+            return
+        with path.open("rb+") as journal:
+            text = journal.read()
+            if text and not text.endswith(b"\n"):
+                journal.truncate(text.rfind(b"\n") + 1)
 
     def _read_journal(self) -> Iterable[dict[str, Any]]:
         path = self.out / JOURNAL
@@ -76,7 +88,7 @@ class SweepStore:
             try:
                 row = json.loads(line)
             except json.JSONDecodeError:
-                continue  # the torn last line of a killed sweep: that run is done again
+                continue  # a damaged line: that run is done again
             if isinstance(row, dict) and "key" in row:
                 yield row
 

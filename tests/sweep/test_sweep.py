@@ -1,0 +1,262 @@
+"""Sweeps on local processes: rows equal the runs done one by one, failures are rows, a dead
+worker costs only its run, an interrupted sweep resumes, tables and figures."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from blocks import BuildError, Param, register
+from blocks.library.sources import Constant
+from ltvff.cli import _spec
+from ltvff.jobs import measure
+from ltvff.metrics import METRIC_KEYS
+from ltvff.study import study_settings
+from ltvff.sweep import InProcess, Processes, grid_axis, make_plan, parse_grid, run_sweep
+from ltvff.sweep.figures import sweep_figure
+from ltvff.sweep.job import columns
+from ltvff.sweep.plan import PlannedRun
+from ltvff.sweep.worker import SweepBase
+
+SHORT = ["blocks.setpoint.distance=0.01", "sim.t_end=0.15"]  # 1500 samples, as tests/study
+FAR = ["blocks.poi.r0=0.2"]  # the POI reaches 0.4 m, where C < 0: omega_s > 9118 is infeasible
+PARENT = os.getpid()
+
+
+def quiet(_: str) -> None:
+    """A report that prints nothing."""
+
+
+def one_by_one(assignments: Sequence[str]) -> dict[str, float] | str:
+    """What `ltvff run --set ...` measures for these overrides (or its error)."""
+    spec = _spec(None, [*SHORT, *assignments])
+    try:
+        outcome = measure(spec, study_settings(spec))
+    except BuildError as exc:
+        return str(exc)
+    return outcome.metrics if outcome.metrics is not None else str(outcome.error)
+
+
+def assignments(row: dict[str, Any], keys: Sequence[str]) -> list[str]:
+    return [f"{key}={row[key]!r}" for key in keys]
+
+
+@pytest.fixture(scope="module")
+def base_spec():
+    return _spec(None, SHORT)
+
+
+def test_rows_equal_the_same_runs_done_one_by_one(base_spec, tmp_path: Path) -> None:
+    plan = make_plan(
+        [parse_grid("blocks.ff.omega_s=1800,2600"), parse_grid("blocks.fb.crossover_hz=80,120")]
+    )
+    result = run_sweep(base_spec, plan, tmp_path, Processes(2), report=quiet)
+    assert [row["run"] for row in result.rows] == [0, 1, 2, 3]
+    assert len({row["worker"] for row in result.rows}) == 2  # both processes ran
+    for row in result.rows:
+        assert row["status"] == "ok", row["error"]
+        expected = one_by_one(assignments(row, plan.keys))
+        assert isinstance(expected, dict)
+        assert {key: row[key] for key in METRIC_KEYS} == expected  # bit for bit
+        assert row["loop_reused"] is True  # new numbers, same compiled loop
+        assert row["samples"] == 1500
+    metric = result.column("scan_max_abs_e")
+    assert len(set(metric)) == 4  # the swept values do change the runs
+
+
+def test_failures_are_recorded_and_the_sweep_goes_on(tmp_path: Path) -> None:
+    spec = _spec(None, [*SHORT, *FAR])
+    plan = make_plan(
+        [parse_grid("blocks.ff.omega_s=2000,12000"), parse_grid("blocks.fb.crossover_hz=100,5000")]
+    )
+    result = run_sweep(spec, plan, tmp_path, Processes(2), report=quiet)
+    by_values = {(r["blocks.ff.omega_s"], r["blocks.fb.crossover_hz"]): r for r in result.rows}
+    assert by_values[(2000, 100)]["status"] == "ok"
+    for crossover in (100, 5000):
+        row = by_values[(12000, crossover)]
+        assert row["status"] == "failed"
+        assert row["error"].startswith("blocks.ff.omega_s: resonant feedforward infeasible")
+        assert all(math.isnan(row[key]) for key in METRIC_KEYS)
+    unstable = by_values[(2000, 5000)]
+    assert unstable["status"] == "diverged" and "non-finite" in unstable["error"]
+    assert result.counts() == {"ok": 1, "failed": 2, "diverged": 1}
+    assert sweep_figure(result) is not None  # the heat map shows the failed cells grey
+
+
+@register
+class ExitInWorker(Constant):
+    """A constant whose build ends its worker process when `die` is set (a lost worker)."""
+
+    type_name = "test_exit_in_worker"
+    die = Param(False, "end the process at build (not in the test process itself)", kind="bool")
+
+    def bind(self, wiring: Any) -> ExitInWorker:
+        if self.die and os.getpid() != PARENT:
+            os._exit(1)
+        return self
+
+
+def test_a_lost_worker_costs_its_run_only(tmp_path: Path) -> None:
+    data = _spec(None, SHORT).data
+    data["blocks"]["killer"] = {"type": "test_exit_in_worker"}
+    spec = type(_spec(None, SHORT))(data, "killer.toml", _spec(None, []).extra_sections)
+    plan = make_plan(
+        [
+            grid_axis("blocks.killer.die", [False, True], "grid"),
+            parse_grid("blocks.ff.omega_s=1800,2200,2600"),
+        ]
+    )
+    result = run_sweep(spec, plan, tmp_path, Processes(2), report=quiet)
+    for row in result.rows:
+        expected = "lost" if row["blocks.killer.die"] else "ok"
+        assert row["status"] == expected, row
+    assert "worker lost" in result.rows[-1]["error"]
+
+
+class StopAfter:
+    """An in-process executor interrupted (as by Ctrl-C) after `n` rows; counts what it ran."""
+
+    workers = 1
+
+    def __init__(self, n: int | None = None) -> None:
+        self.n = n
+        self.ran: list[str] = []
+
+    def run(self, base: SweepBase, runs: Sequence[PlannedRun]) -> Iterator[dict[str, Any]]:
+        for row in InProcess().run(base, runs):
+            if self.n is not None and len(self.ran) == self.n:
+                raise KeyboardInterrupt
+            self.ran.append(row["key"])
+            yield row
+
+
+def _csv_rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_an_interrupted_sweep_resumes_where_it_stopped(base_spec, tmp_path: Path) -> None:
+    plan = make_plan([parse_grid("blocks.ff.omega_s=1600,2000,2400,2800,3200")])
+    first = StopAfter(2)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(base_spec, plan, tmp_path / "sweep", first, report=quiet)
+    written = _csv_rows(tmp_path / "sweep" / "runs.csv")  # what finished is on disk
+    assert [row["key"] for row in written] == first.ran
+    # a sweep killed while writing leaves a torn last line: that run is simply done again
+    with (tmp_path / "sweep" / "runs.jsonl").open("a") as journal:
+        journal.write('{"run": 2, "key": "')
+    second = StopAfter()
+    reports: list[str] = []
+    resumed = run_sweep(base_spec, plan, tmp_path / "sweep", second, report=reports.append)
+    assert resumed.resumed == 2 and "2 of 5 runs already finished" in reports[0]
+    assert second.ran == [run.key for run in plan.runs[2:]]
+    fresh = run_sweep(base_spec, plan, tmp_path / "fresh", InProcess(), report=quiet)
+    metrics = [{k: row[k] for k in METRIC_KEYS} for row in resumed.rows]
+    assert metrics == [{k: row[k] for k in METRIC_KEYS} for row in fresh.rows]
+    assert len(_csv_rows(tmp_path / "sweep" / "runs.csv")) == 5
+    third = StopAfter()
+    run_sweep(base_spec, plan, tmp_path / "sweep", third, report=quiet)
+    assert third.ran == []  # nothing left to do
+
+
+def test_lost_runs_are_run_again_on_restart(base_spec, tmp_path: Path) -> None:
+    plan = make_plan([parse_grid("blocks.ff.omega_s=1600,2000")])
+    run_sweep(base_spec, plan, tmp_path, InProcess(), report=quiet)
+    journal = tmp_path / "runs.jsonl"
+    rows = [json.loads(line) for line in journal.read_text().splitlines()]
+    rows[1]["status"] = "lost"
+    journal.write_text("".join(json.dumps(row) + "\n" for row in rows))
+    again = StopAfter()
+    run_sweep(base_spec, plan, tmp_path, again, report=quiet)
+    assert again.ran == [plan.runs[1].key]
+
+
+def test_another_spec_in_the_same_folder_is_refused(base_spec, tmp_path: Path) -> None:
+    plan = make_plan([parse_grid("blocks.ff.omega_s=1600,2000")])
+    run_sweep(base_spec, plan, tmp_path, InProcess(), report=quiet)
+    other = base_spec.with_overrides(["blocks.fb.crossover_hz=90"])
+    with pytest.raises(BuildError, match="another spec") as error:
+        run_sweep(other, plan, tmp_path, InProcess(), report=quiet)
+    assert error.value.key == "--out"
+
+
+def test_tables_read_back_as_the_rows(base_spec, tmp_path: Path) -> None:
+    pyarrow_parquet = pytest.importorskip("pyarrow.parquet")
+    plan = make_plan([parse_grid("blocks.ff.k1_form=corrected,printed")])
+    result = run_sweep(base_spec, plan, tmp_path, InProcess(), report=quiet)
+    header = columns(plan)
+    assert header[:3] == ["run", "key", "blocks.ff.k1_form"]
+    table = pyarrow_parquet.read_table(tmp_path / "runs.parquet")
+    assert table.column_names == header
+    assert table.to_pylist() == [{k: row[k] for k in header} for row in result.rows]
+    written = _csv_rows(tmp_path / "runs.csv")
+    assert list(written[0]) == header
+    for text, row in zip(written, result.rows, strict=True):
+        assert text["blocks.ff.k1_form"] == row["blocks.ff.k1_form"]
+        assert [float(text[k]) for k in METRIC_KEYS] == [row[k] for k in METRIC_KEYS]
+    printed, corrected = (row["scan_max_abs_e"] for row in reversed(result.rows))
+    assert printed > 10 * corrected  # the misprinted k1 is much worse (issue 5's finding)
+
+
+def test_figures_for_one_and_two_axes_and_random_draws(base_spec, tmp_path: Path) -> None:
+    from ltvff.sweep import parse_random
+
+    one = make_plan([parse_grid("blocks.ff.zeta_s=0.1,0.3")], variants=["snap_ltv", "resonant_ltv"])
+    result = run_sweep(base_spec, one, tmp_path / "one", InProcess(), report=quiet)
+    figure = sweep_figure(result)
+    assert figure is not None and len(figure.axes[0].get_lines()) == 2  # a line per variant
+    assert (tmp_path / "one" / "sweep.png").stat().st_size > 0
+    two = make_plan(
+        [parse_grid("blocks.ff.zeta_s=0.1,0.3"), parse_grid("blocks.fb.crossover_hz=90,110")]
+    )
+    figure = sweep_figure(run_sweep(base_spec, two, tmp_path / "two", InProcess(), report=quiet))
+    assert figure is not None and len(figure.axes) == 2  # heat map and colour bar
+    draws = make_plan([], [parse_random("blocks.plant.E=1.9e10:2.1e10")], samples=3)
+    figure = sweep_figure(
+        run_sweep(base_spec, draws, tmp_path / "draws", InProcess(), report=quiet)
+    )
+    assert figure is not None and len(figure.axes[0].get_lines()[0].get_xdata()) == 3
+
+
+def test_variants_without_a_swept_parameter_fail_by_name(base_spec, tmp_path: Path) -> None:
+    plan = make_plan([parse_grid("blocks.ff.omega_s=1800,2600")], variants=["acc", "resonant_ltv"])
+    result = run_sweep(base_spec, plan, tmp_path, InProcess(), report=quiet)
+    acc = [row for row in result.rows if row["variant"] == "acc"]
+    assert all(row["status"] == "failed" and "omega_s" in row["error"] for row in acc)
+    assert all(row["status"] == "ok" for row in result.rows if row["variant"] == "resonant_ltv")
+
+
+@pytest.mark.parametrize(
+    ("axis", "message"),
+    [
+        ("blocks.ff.omegas=1,2", "no parameter 'omegas'; parameters: L, A"),
+        ("blocks.nothing.gain=1,2", "no 'nothing'"),
+        ("sim.dt=1,2", "sim has no key 'dt'"),
+        ("study.window=1,2", "study has no key 'window'"),
+    ],
+)
+def test_keys_that_cannot_be_swept_are_refused_by_name(base_spec, tmp_path, axis, message) -> None:
+    plan = make_plan([parse_grid(axis)])
+    with pytest.raises(BuildError, match=message) as error:
+        run_sweep(base_spec, plan, tmp_path, InProcess(), report=quiet)
+    assert error.value.key == axis.split("=")[0]
+    assert not (tmp_path / "runs.jsonl").exists()  # refused before anything ran
+
+
+def test_unknown_variants_and_plain_diagrams_are_refused(base_spec, tmp_path) -> None:
+    with pytest.raises(BuildError, match="no variant 'fast'") as error:
+        run_sweep(base_spec, make_plan([], variants=["fast"]), tmp_path, InProcess(), report=quiet)
+    assert error.value.key == "--variant"
+    plain = type(base_spec)({k: v for k, v in base_spec.data.items() if k != "study"})
+    with pytest.raises(BuildError, match=r"\[study\]") as error:
+        run_sweep(
+            plain, make_plan([parse_grid("blocks.ff.zeta_s=0.1,0.2")]), tmp_path, report=quiet
+        )
+    assert error.value.key == "study"
