@@ -17,8 +17,7 @@ from blocks import System, load_spec
 from controllers.feedforward import LTVInverse, ltv_functions
 from controllers.poi import poi_cosine_at
 from controllers.setpoint import phase_state
-from ltvff.cli import packaged_scenario
-from ltvff.study import SECTIONS
+from ltvff.study import SECTIONS, packaged_scenario
 from plants.beam_kernels import bank_step, modal_compliance_dot, on_beam, rows_dot
 
 PAPER = Path(packaged_scenario())

@@ -17,10 +17,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from ltvff.cli import _spec, packaged_scenario
 from ltvff.jobs import measure
 from ltvff.metrics import write_json
-from ltvff.study import study_settings
+from ltvff.study import load_scenario, packaged_scenario, study_settings
 from ltvff.sweep import Processes, SweepPlan, grid_axis, make_plan, run_sweep
 
 RESULTS = "benchmarks/results/sweep_speed.json"
@@ -42,7 +41,9 @@ PLAN = _plan()
 def serial_runs() -> None:
     """Every planned run as an in-process `ltvff run` would do it."""
     for run in PLAN.runs:
-        spec = _spec(str(packaged_scenario()), [f"{k}={v!r}" for k, v in run.values.items()])
+        spec = load_scenario(
+            str(packaged_scenario()), [f"{k}={v!r}" for k, v in run.values.items()]
+        )
         outcome = measure(spec, study_settings(spec))
         assert outcome.metrics is not None, outcome.error
 
@@ -51,7 +52,7 @@ def sweep_runs(workers: int) -> None:
     """The same runs as one sweep into a fresh folder (tables and figure included)."""
     out = Path(tempfile.mkdtemp(prefix="ltvff-sweep-bench-"))
     try:
-        spec = _spec(str(packaged_scenario()), [])
+        spec = load_scenario(str(packaged_scenario()), [])
         result = run_sweep(spec, PLAN, out, Processes(workers), progress=False, report=lambda _: 0)
         assert result.counts() == {"ok": len(PLAN.runs)}, result.counts()
     finally:

@@ -5,38 +5,26 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
-from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from blocks import Block, LtvffError, SimulationError, Spec, block_types, load_spec
+from blocks import Block, LtvffError, SimulationError, Spec, block_types
 from ltvff import study
 from ltvff.metrics import METRIC_KEYS
+from ltvff.study import load_scenario
 
 if TYPE_CHECKING:
     from ltvff.sweep import SweepPlan
     from ltvff.sweep.executors import Executor
 
-DEFAULT_SCENARIO = "paper.toml"
-
 EXIT_OK, EXIT_USAGE, EXIT_BAD_INPUT, EXIT_NUMERICAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
-
-
-def packaged_scenario(name: str = DEFAULT_SCENARIO) -> Path:
-    """Path of a scenario spec shipped inside the installed package."""
-    return Path(str(resources.files("ltvff") / "scenarios" / name))
-
-
-def _spec(path: str | None, assignments: Sequence[str]) -> Spec:
-    spec = load_spec(path or packaged_scenario(), extra_sections=study.SECTIONS)
-    return spec.with_overrides(assignments)
 
 
 def command_run(args: argparse.Namespace) -> int:
     """Run one diagram: results.npz, metrics.json, recording.rrd and figures in the folder."""
     from ltvff.jobs import run_job
 
-    spec = _spec(args.spec, args.set)
+    spec = load_scenario(args.spec, args.set)
     out = Path(args.out or Path("out") / spec.name)
     try:
         outcome = run_job(
@@ -72,7 +60,7 @@ def command_compare(args: argparse.Namespace) -> int:
     """Run every variant the spec declares; comparison.json, comparison.md and figures."""
     from ltvff.jobs import compare_job
 
-    spec = _spec(args.spec, args.set)
+    spec = load_scenario(args.spec, args.set)
     out = Path(args.out or Path("out") / spec.name)
     compare_job(spec, out, mode="python" if args.python else "compiled")
     print(f"wrote {out / 'comparison.json'}, {out / 'comparison.md'} and figures in {out}")
@@ -125,7 +113,7 @@ def command_sweep(args: argparse.Namespace) -> int:
     sweep.png; a restart with the same --out skips the runs already finished."""
     from ltvff.sweep import run_sweep
 
-    spec = _spec(args.spec, args.set)
+    spec = load_scenario(args.spec, args.set)
     plan = _sweep_plan(spec, args)
     out = Path(args.out or Path("out") / f"{spec.name}_sweep")
     try:
@@ -141,7 +129,7 @@ def command_sweep(args: argparse.Namespace) -> int:
 
 def command_check(args: argparse.Namespace) -> int:
     """Validate a spec (building it without compiling) and say what it contains."""
-    spec = _spec(args.spec, args.set)
+    spec = load_scenario(args.spec, args.set)
     spec.sim()
     system = spec.build(mode="python")
     print(

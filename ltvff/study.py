@@ -16,16 +16,20 @@ type = "..."
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+import os
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from blocks import Block, BuildError, LtvffError, Results, Spec, System
+from blocks import Block, BuildError, LtvffError, Results, Spec, System, load_spec
 from blocks.spec import overlay
 
 SECTIONS = ("study", "variants", "sweep")
+DEFAULT_SCENARIO = "paper.toml"
 STUDY_KEYS = ("error", "feedforward", "setpoint", "scan_interval", "T_w", "plant", "exaggeration")
 
 
@@ -58,6 +62,19 @@ def _positive(table: Mapping[str, Any], key: str, default: float) -> float:
     ):
         raise BuildError(f"must be a positive number, got {value!r}", f"study.{key}")
     return float(value)
+
+
+def packaged_scenario(name: str = DEFAULT_SCENARIO) -> Path:
+    """Path of a scenario spec shipped inside the installed package."""
+    return Path(str(resources.files("ltvff") / "scenarios" / name))
+
+
+def load_scenario(
+    path: str | os.PathLike[str] | None = None, overrides: Iterable[str] = ()
+) -> Spec:
+    """A scenario spec (default: the paper's, shipped in the package) with its study sections,
+    and 'dotted.key=value' overrides applied: what `ltvff run [SPEC] --set ...` runs."""
+    return load_spec(path or packaged_scenario(), extra_sections=SECTIONS).with_overrides(overrides)
 
 
 def study_settings(spec: Spec) -> StudySettings:

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from ltvff.cli import _spec
 from ltvff.metrics import METRIC_KEYS
+from ltvff.study import load_scenario
 from ltvff.sweep import Dask, InProcess, make_plan, parse_grid, run_sweep
 from tests.sweep.test_sweep import FAR, SHORT, quiet
 
@@ -15,7 +15,7 @@ pytest.importorskip("dask.distributed")
 
 
 def test_local_cluster_rows_equal_in_process_rows(tmp_path: Path) -> None:
-    spec = _spec(None, [*SHORT, *FAR])
+    spec = load_scenario(None, [*SHORT, *FAR])
     plan = make_plan(
         [
             parse_grid("blocks.ff.omega_s=1800,2600,12000"),
@@ -37,7 +37,7 @@ def test_local_cluster_rows_equal_in_process_rows(tmp_path: Path) -> None:
 def test_an_unreachable_scheduler_is_a_clear_error(tmp_path: Path) -> None:
     from blocks import BuildError
 
-    spec = _spec(None, SHORT)
+    spec = load_scenario(None, SHORT)
     plan = make_plan([parse_grid("blocks.ff.zeta_s=0.1,0.2")])
     with pytest.raises(BuildError, match="cannot reach the Dask scheduler") as error:
         run_sweep(spec, plan, tmp_path, Dask("tcp://127.0.0.1:9", timeout_s=1.0), report=quiet)

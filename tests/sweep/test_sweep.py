@@ -13,12 +13,11 @@ from typing import Any
 
 import pytest
 
-from blocks import BuildError, Param, register
+from blocks import BuildError, Param, Spec, register
 from blocks.library.sources import Constant
-from ltvff.cli import _spec
 from ltvff.jobs import measure
 from ltvff.metrics import METRIC_KEYS
-from ltvff.study import study_settings
+from ltvff.study import SECTIONS, load_scenario, study_settings
 from ltvff.sweep import InProcess, Processes, grid_axis, make_plan, parse_grid, run_sweep
 from ltvff.sweep.figures import sweep_figure
 from ltvff.sweep.job import columns
@@ -36,7 +35,7 @@ def quiet(_: str) -> None:
 
 def one_by_one(assignments: Sequence[str]) -> dict[str, float] | str:
     """What `ltvff run --set ...` measures for these overrides (or its error)."""
-    spec = _spec(None, [*SHORT, *assignments])
+    spec = load_scenario(None, [*SHORT, *assignments])
     try:
         outcome = measure(spec, study_settings(spec))
     except BuildError as exc:
@@ -50,7 +49,7 @@ def assignments(row: dict[str, Any], keys: Sequence[str]) -> list[str]:
 
 @pytest.fixture(scope="module")
 def base_spec():
-    return _spec(None, SHORT)
+    return load_scenario(None, SHORT)
 
 
 def test_rows_equal_the_same_runs_done_one_by_one(base_spec, tmp_path: Path) -> None:
@@ -72,7 +71,7 @@ def test_rows_equal_the_same_runs_done_one_by_one(base_spec, tmp_path: Path) -> 
 
 
 def test_failures_are_recorded_and_the_sweep_goes_on(tmp_path: Path) -> None:
-    spec = _spec(None, [*SHORT, *FAR])
+    spec = load_scenario(None, [*SHORT, *FAR])
     plan = make_plan(
         [parse_grid("blocks.ff.omega_s=2000,12000"), parse_grid("blocks.fb.crossover_hz=100,5000")]
     )
@@ -104,9 +103,9 @@ class ExitInWorker(Constant):
 
 
 def test_a_lost_worker_costs_its_run_only(tmp_path: Path) -> None:
-    data = _spec(None, SHORT).data
+    data = load_scenario(None, SHORT).data
     data["blocks"]["killer"] = {"type": "test_exit_in_worker"}
-    spec = type(_spec(None, SHORT))(data, "killer.toml", _spec(None, []).extra_sections)
+    spec = Spec(data, "killer.toml", SECTIONS)
     plan = make_plan(
         [
             grid_axis("blocks.killer.die", [False, True], "grid"),
@@ -254,7 +253,7 @@ def test_unknown_variants_and_plain_diagrams_are_refused(base_spec, tmp_path) ->
     with pytest.raises(BuildError, match="no variant 'fast'") as error:
         run_sweep(base_spec, make_plan([], variants=["fast"]), tmp_path, InProcess(), report=quiet)
     assert error.value.key == "--variant"
-    plain = type(base_spec)({k: v for k, v in base_spec.data.items() if k != "study"})
+    plain = Spec({k: v for k, v in base_spec.data.items() if k != "study"})
     with pytest.raises(BuildError, match=r"\[study\]") as error:
         run_sweep(
             plain, make_plan([parse_grid("blocks.ff.zeta_s=0.1,0.2")]), tmp_path, report=quiet

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from ltvff.cli import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, main, packaged_scenario
+from ltvff.cli import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, main
+from ltvff.study import packaged_scenario
 from tests.sweep.test_sweep import SHORT
 
 SET = [arg for assignment in SHORT for arg in ("--set", assignment)]
