@@ -13,7 +13,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
-from matplotlib.ticker import FormatStrFormatter
+from matplotlib.ticker import FormatStrFormatter, NullLocator
 
 from ltvff.figures import save
 
@@ -111,9 +111,18 @@ def _heat_map(result: SweepResult) -> Figure:
                     col + 0.5, row + 0.5, text, ha="center", va="center", fontsize=7, color="white"
                 )
     bar = figure.colorbar(mesh, ax=figure.axes, label=_label(metric))
-    bar.ax.yaxis.set_major_formatter(PLAIN)  # plain numbers: no mathtext to lay out
-    bar.ax.yaxis.set_minor_formatter(PLAIN)
+    if norm is not None:  # 1-2-5 ticks as plain numbers: readable, and no mathtext to lay out
+        bar.set_ticks(_one_two_five(norm.vmin, norm.vmax), labels=None)
+        bar.ax.yaxis.set_major_formatter(PLAIN)
+        bar.ax.yaxis.set_minor_locator(NullLocator())
     return figure
+
+
+def _one_two_five(low: float, high: float) -> list[float]:
+    """1, 2, 5 times powers of ten between low and high (both ends if none fall between)."""
+    decades = range(math.floor(math.log10(low)), math.ceil(math.log10(high)) + 1)
+    ticks = [m * 10.0**d for d in decades for m in (1, 2, 5) if low <= m * 10.0**d <= high]
+    return ticks if len(ticks) >= 2 else [low, high]
 
 
 def _ticks(set_ticks: Any, values: Sequence[Any]) -> None:
