@@ -119,11 +119,11 @@ class Processes:
         broken = False
         while in_flight or (not broken and (pending or suspects)):
             while not broken and not in_flight and suspects:
-                run = suspects.popleft()
-                in_flight[pool.submit(_run_in_worker, run)] = (run, True)
+                broken = not self._submit(pool, suspects, in_flight, alone=True)
             while not broken and not suspects and pending and len(in_flight) < 2 * self.workers:
-                run = pending.popleft()
-                in_flight[pool.submit(_run_in_worker, run)] = (run, False)
+                broken = not self._submit(pool, pending, in_flight, alone=False)
+            if not in_flight:
+                break
             done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
             for future in done:
                 run, alone = in_flight.pop(future)
@@ -135,6 +135,22 @@ class Processes:
                         yield empty_row(run, "lost", LOST)
                     else:
                         suspects.append(run)
+
+    @staticmethod
+    def _submit(
+        pool: ProcessPoolExecutor,
+        queue: deque[PlannedRun],
+        in_flight: dict[Future[dict[str, Any]], tuple[PlannedRun, bool]],
+        alone: bool,
+    ) -> bool:
+        """Hand the next run of `queue` to the pool; False (run kept) if the pool has broken."""
+        run = queue.popleft()
+        try:
+            in_flight[pool.submit(_run_in_worker, run)] = (run, alone)
+        except BrokenProcessPool:
+            queue.appendleft(run)
+            return False
+        return True
 
 
 class Dask:
@@ -178,8 +194,9 @@ class Dask:
         try:
             if self.address != "local":
                 self.workers = max(len(client.scheduler_info().get("workers", {})), 1)
-            shared = client.scatter(base, broadcast=True)
-            futures = {client.submit(run_one, shared, run, pure=False): run for run in runs}
+            # the base travels with each task (a few kB): scattered once, it would be lost
+            # with the first worker that dies, and every run still to come with it
+            futures = {client.submit(run_one, base, run, pure=False): run for run in runs}
             for future in as_completed(futures):
                 run = futures[future]
                 try:

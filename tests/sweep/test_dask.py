@@ -9,7 +9,7 @@ import pytest
 from ltvff.metrics import METRIC_KEYS
 from ltvff.study import load_scenario
 from ltvff.sweep import Dask, InProcess, make_plan, parse_grid, run_sweep
-from tests.sweep.test_sweep import FAR, SHORT, quiet
+from tests.sweep.test_sweep import FAR, SHORT, killer_sweep, quiet
 
 pytest.importorskip("dask.distributed")
 
@@ -32,6 +32,16 @@ def test_local_cluster_rows_equal_in_process_rows(tmp_path: Path) -> None:
         if a["status"] == "ok":
             assert [a[k] for k in METRIC_KEYS] == [b[k] for k in METRIC_KEYS]
     assert on_dask.counts() == {"ok": 4, "failed": 2}  # omega_s = 12000 is infeasible here
+
+
+def test_a_run_that_kills_its_workers_is_lost_and_the_others_finish(killer_block, tmp_path):
+    import dask
+
+    spec, plan = killer_sweep(killer_block)
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
+        result = run_sweep(spec, plan, tmp_path, Dask("local", workers=2), report=quiet)
+    for row in result.rows:
+        assert row["status"] == ("lost" if row["blocks.killer.die"] else "ok"), row["error"]
 
 
 def test_an_unreachable_scheduler_is_a_clear_error(tmp_path: Path) -> None:

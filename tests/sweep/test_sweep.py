@@ -6,19 +6,25 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from blocks import BuildError, Param, Spec, register
-from blocks.library.sources import Constant
+from blocks import BuildError, Spec
 from ltvff.jobs import measure
 from ltvff.metrics import METRIC_KEYS
 from ltvff.study import SECTIONS, load_scenario, study_settings
-from ltvff.sweep import InProcess, Processes, grid_axis, make_plan, parse_grid, run_sweep
+from ltvff.sweep import (
+    InProcess,
+    Processes,
+    SweepPlan,
+    grid_axis,
+    make_plan,
+    parse_grid,
+    run_sweep,
+)
 from ltvff.sweep.figures import sweep_figure
 from ltvff.sweep.job import columns
 from ltvff.sweep.plan import PlannedRun
@@ -26,7 +32,6 @@ from ltvff.sweep.worker import SweepBase
 
 SHORT = ["blocks.setpoint.distance=0.01", "sim.t_end=0.15"]  # 1500 samples, as tests/study
 FAR = ["blocks.poi.r0=0.2"]  # the POI reaches 0.4 m, where C < 0: omega_s > 9118 is infeasible
-PARENT = os.getpid()
 
 
 def quiet(_: str) -> None:
@@ -89,22 +94,10 @@ def test_failures_are_recorded_and_the_sweep_goes_on(tmp_path: Path) -> None:
     assert sweep_figure(result) is not None  # the heat map shows the failed cells grey
 
 
-@register
-class ExitInWorker(Constant):
-    """A constant whose build ends its worker process when `die` is set (a lost worker)."""
-
-    type_name = "test_exit_in_worker"
-    die = Param(False, "end the process at build (not in the test process itself)", kind="bool")
-
-    def bind(self, wiring: Any) -> ExitInWorker:
-        if self.die and os.getpid() != PARENT:
-            os._exit(1)
-        return self
-
-
-def test_a_lost_worker_costs_its_run_only(tmp_path: Path) -> None:
+def killer_sweep(killer_block: str) -> tuple[Spec, SweepPlan]:
+    """Six runs, three of which end the worker process building them."""
     data = load_scenario(None, SHORT).data
-    data["blocks"]["killer"] = {"type": "test_exit_in_worker"}
+    data["blocks"]["killer"] = {"type": killer_block}
     spec = Spec(data, "killer.toml", SECTIONS)
     plan = make_plan(
         [
@@ -112,6 +105,11 @@ def test_a_lost_worker_costs_its_run_only(tmp_path: Path) -> None:
             parse_grid("blocks.ff.omega_s=1800,2200,2600"),
         ]
     )
+    return spec, plan
+
+
+def test_a_lost_worker_costs_its_run_only(killer_block: str, tmp_path: Path) -> None:
+    spec, plan = killer_sweep(killer_block)
     result = run_sweep(spec, plan, tmp_path, Processes(2), report=quiet)
     for row in result.rows:
         expected = "lost" if row["blocks.killer.die"] else "ok"
