@@ -38,7 +38,13 @@ def test_a_run_that_kills_its_workers_is_lost_and_the_others_finish(killer_block
     import dask
 
     spec, plan = killer_sweep(killer_block)
-    with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
+    # a task queued on a worker that dies counts that death too: one task per worker at a
+    # time keeps the deaths on the killing runs (each allowed one retry, then lost)
+    settings = {
+        "distributed.scheduler.allowed-failures": 1,
+        "distributed.scheduler.worker-saturation": 1.0,
+    }
+    with dask.config.set(settings):
         result = run_sweep(spec, plan, tmp_path, Dask("local", workers=2), report=quiet)
     for row in result.rows:
         assert row["status"] == ("lost" if row["blocks.killer.die"] else "ok"), row["error"]
