@@ -17,10 +17,12 @@ from typing import Any
 import numpy as np
 import pytest
 
+from blocks import BuildError
 from ltvff.jobs import measure
 from ltvff.metrics import write_json
 from ltvff.study import load_scenario, packaged_scenario, study_settings
-from ltvff.sweep import Processes, SweepPlan, grid_axis, make_plan, run_sweep
+from ltvff.sweep import Dask, Processes, SweepPlan, grid_axis, make_plan, run_sweep
+from ltvff.sweep.executors import Executor
 
 RESULTS = "benchmarks/results/sweep_speed.json"
 ROUNDS = 3
@@ -48,12 +50,12 @@ def serial_runs() -> None:
         assert outcome.metrics is not None, outcome.error
 
 
-def sweep_runs(workers: int) -> None:
+def sweep_runs(executor: Executor) -> None:
     """The same runs as one sweep into a fresh folder (tables and figure included)."""
     out = Path(tempfile.mkdtemp(prefix="ltvff-sweep-bench-"))
     try:
         spec = load_scenario(str(packaged_scenario()), [])
-        result = run_sweep(spec, PLAN, out, Processes(workers), progress=False, report=lambda _: 0)
+        result = run_sweep(spec, PLAN, out, executor, progress=False, report=lambda _: 0)
         assert result.counts() == {"ok": len(PLAN.runs)}, result.counts()
     finally:
         shutil.rmtree(out, ignore_errors=True)
@@ -80,7 +82,7 @@ def test_serial_runs(benchmark: Any) -> None:
 
 def test_sweep_runs(benchmark: Any) -> None:
     benchmark.group = "200 paper runs"
-    benchmark.pedantic(lambda: sweep_runs(os.cpu_count() or 1), rounds=ROUNDS)
+    benchmark.pedantic(lambda: sweep_runs(Processes()), rounds=ROUNDS)
 
 
 def test_report_sweep_efficiency(
@@ -89,7 +91,11 @@ def test_report_sweep_efficiency(
     """Runs per second of both, and the sweep's share of cores x serial throughput."""
     cores = os.cpu_count() or 1
     serial = len(PLAN.runs) / _fastest(serial_runs)
-    swept = len(PLAN.runs) / _fastest(lambda: sweep_runs(cores))
+    swept = len(PLAN.runs) / _fastest(lambda: sweep_runs(Processes(cores)))
+    try:  # for information: a LocalCluster started and stopped by each sweep
+        on_dask = len(PLAN.runs) / _fastest(lambda: sweep_runs(Dask("local", cores)))
+    except BuildError:  # dask not installed
+        on_dask = None
     numbers = {
         "runs": len(PLAN.runs),
         "samples_per_run": 3400,
@@ -99,6 +105,7 @@ def test_report_sweep_efficiency(
         "efficiency": swept / (cores * serial),
         "target": TARGET,
         "meets_target": swept >= TARGET * cores * serial,
+        "dask_local_runs_per_s": on_dask,
     }
     write_json(request.config.rootpath / RESULTS, numbers)
     with capsys.disabled():
