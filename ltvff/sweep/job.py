@@ -4,7 +4,7 @@ attempt finished, run the rest on an executor, record each row as it arrives, ra
 from __future__ import annotations
 
 import contextlib
-import copy
+import json
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -14,12 +14,12 @@ from typing import Any
 
 import numpy as np
 
-from blocks import BuildError, LtvffError, Spec, block_type
-from blocks.spec import SIM_KEYS, set_dotted
+from blocks import BuildError, LtvffError, Spec
 from ltvff.metrics import METRIC_KEYS
-from ltvff.study import STUDY_KEYS, variants
+from ltvff.study import variants
 
 from .executors import Executor, Processes
+from .keys import key_problem, numeric_key
 from .plan import PlannedRun, SweepPlan
 from .progress import SweepProgress
 from .store import SweepStore, spec_digest
@@ -67,37 +67,6 @@ def columns(plan: SweepPlan) -> list[str]:
     return head + list(plan.keys) + tail
 
 
-def _table_at(data: dict[str, Any], parts: Sequence[str]) -> Any:
-    node: Any = data
-    for part in parts:
-        node = node[part]
-    return node
-
-
-def key_problem(spec: Spec, key: str) -> str | None:
-    """Why `key` cannot be set in `spec` (a missing table, an undeclared parameter), or None."""
-    parts = key.split(".")
-    try:
-        set_dotted(copy.deepcopy(spec.data), key, 0.0)
-    except BuildError as exc:
-        return exc.message
-    table, leaf = _table_at(spec.data, parts[:-1]), parts[-1]
-    if parts[0] == "sim" and len(parts) == 2 and leaf not in SIM_KEYS:
-        return f"sim has no key {leaf!r}; valid: {', '.join(SIM_KEYS)}"
-    if parts[0] == "study" and len(parts) == 2 and leaf not in STUDY_KEYS:
-        return f"study has no key {leaf!r}; valid: {', '.join(STUDY_KEYS)}"
-    kind = table.get("type") if isinstance(table, dict) and "blocks" in parts[:-1] else None
-    if not isinstance(kind, str) or leaf in ("type", "rate"):
-        return None
-    try:
-        declared = block_type(kind).declared_params()
-    except LtvffError:
-        return None  # a subsystem or an unknown type: building the spec reports it
-    if leaf not in declared:
-        return f"a {kind} block has no parameter {leaf!r}; parameters: {', '.join(declared)}"
-    return None
-
-
 def _bases(spec: Spec, plan: SweepPlan) -> dict[str | None, Spec]:
     """The spec of each variant the plan runs (the spec itself when none)."""
     if not plan.variants:
@@ -120,11 +89,19 @@ def check_plan(spec: Spec, plan: SweepPlan) -> None:
             raise BuildError(str(problems[0]), key)
 
 
-def _warm(base: SweepBase, runs: Sequence[PlannedRun]) -> None:
-    """Build the first run of each variant here, so that workers find the loop compiled."""
-    first: dict[str | None, PlannedRun] = {}
+def _warm(base: SweepBase, plan: SweepPlan, runs: Sequence[PlannedRun]) -> None:
+    """Build here one run of each variant and each combination of structural values (block
+    types, integers, choices), so that every loop is compiled once, before the workers start
+    (local workers are forked from this process; Dask workers find it in the disk cache)."""
+    bases = _bases(base.spec, plan)
+    structural = {
+        variant: [key for key in plan.keys if not numeric_key(spec, key)]
+        for variant, spec in bases.items()
+    }
+    first: dict[tuple[Any, ...], PlannedRun] = {}
     for run in runs:
-        first.setdefault(run.variant, run)
+        shape = tuple(json.dumps(run.values[key]) for key in structural[run.variant])
+        first.setdefault((run.variant, *shape), run)
     for run in first.values():
         with contextlib.suppress(LtvffError):  # it fails again in its worker, with its row
             base.spec_for(run).build(base.mode)
@@ -159,7 +136,7 @@ def run_sweep(
     resumed = len(plan.runs) - len(todo)
     if resumed:
         report(f"{resumed} of {len(plan.runs)} runs already finished in {out}: skipped")
-    _warm(base, todo)
+    _warm(base, plan, todo)
     meter = SweepProgress(len(todo), enabled=progress)
     try:
         if todo:

@@ -4,6 +4,7 @@ every few seconds and at the end, for pandas or polars."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
@@ -21,6 +22,7 @@ from blocks.files import atomic_write, write_text_atomic
 MANIFEST, JOURNAL, CSV, PARQUET = "sweep.json", "runs.jsonl", "runs.csv", "runs.parquet"
 FINISHED = ("ok", "failed", "diverged")  # a lost run is run again on restart
 REWRITE_EVERY_S = 2.0
+REWRITE_SHARE = 0.05  # of the parent's time, at most, spent rewriting tables of long sweeps
 
 
 def spec_digest(data: Mapping[str, Any], mode: str) -> str:
@@ -44,7 +46,7 @@ class SweepStore:
         self.columns = list(columns)
         self.rows: dict[str, dict[str, Any]] = {}
         self._journal: io.TextIOWrapper | None = None
-        self._written = 0.0
+        self._next_write = 0.0
 
     def open(self, manifest: dict[str, Any]) -> dict[str, dict[str, Any]]:
         """Start or resume: the finished rows already in `out` (same spec and mode only)."""
@@ -98,7 +100,7 @@ class SweepStore:
         self.rows[row["key"]] = row
         self._journal.write(json.dumps(row) + "\n")
         self._journal.flush()
-        if time.monotonic() - self._written > REWRITE_EVERY_S:
+        if time.monotonic() > self._next_write:
             self.write_tables()
 
     def sorted_rows(self) -> list[dict[str, Any]]:
@@ -106,17 +108,17 @@ class SweepStore:
         return sorted(self.rows.values(), key=lambda row: row["run"])
 
     def write_tables(self) -> list[Path]:
-        """runs.csv, and runs.parquet when pyarrow is installed; each replaced atomically."""
-        self._written = time.monotonic()
+        """runs.csv, and runs.parquet when pyarrow is installed; each replaced atomically. The
+        next rewrite comes after REWRITE_EVERY_S, or later when rewriting takes long."""
+        started = time.monotonic()
         if self._journal is not None:
             os.fsync(self._journal.fileno())
         rows = self.sorted_rows()
         written = [self._write_csv(rows)]
-        try:
-            import pyarrow  # noqa: F401
-        except ImportError:
-            return written
-        written.append(self._write_parquet(rows))
+        with contextlib.suppress(ImportError):
+            written.append(self._write_parquet(rows))
+        took = time.monotonic() - started
+        self._next_write = started + max(REWRITE_EVERY_S, took / REWRITE_SHARE)
         return written
 
     def _write_csv(self, rows: list[dict[str, Any]]) -> Path:
@@ -128,6 +130,7 @@ class SweepStore:
         return write_text_atomic(self.out / CSV, text.getvalue())
 
     def _write_parquet(self, rows: list[dict[str, Any]]) -> Path:
+        """runs.parquet; ImportError without pyarrow."""
         import pyarrow as pa
         import pyarrow.parquet as pq
 

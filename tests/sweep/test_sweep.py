@@ -75,6 +75,16 @@ def test_rows_equal_the_same_runs_done_one_by_one(base_spec, tmp_path: Path) -> 
     assert len(set(metric)) == 4  # the swept values do change the runs
 
 
+def test_each_structure_is_compiled_once_before_the_workers_start(base_spec, tmp_path) -> None:
+    """n_modes changes the loop: both loops are built here, the forked workers reuse them."""
+    plan = make_plan(
+        [parse_grid("blocks.plant.n_modes=3,4"), parse_grid("blocks.ff.zeta_s=0.1,0.2")]
+    )
+    result = run_sweep(base_spec, plan, tmp_path, Processes(2), report=quiet)
+    assert result.counts() == {"ok": 4}
+    assert all(row["loop_reused"] is True for row in result.rows)
+
+
 def test_failures_are_recorded_and_the_sweep_goes_on(tmp_path: Path) -> None:
     spec = load_scenario(None, [*SHORT, *FAR])
     plan = make_plan(
