@@ -26,6 +26,7 @@ from .store import SweepStore, spec_digest
 from .worker import TIMING_COLUMNS, SweepBase
 
 BEST = 5
+BEST_SPEC = "best.toml"  # `ltvff run` of it repeats the best run, with its recording
 
 
 @dataclass
@@ -159,8 +160,22 @@ def run_sweep(
     figure = save_sweep_figure(result)
     if figure is not None:
         result.files.append(figure)
+    best = _write_best(base, plan, result)
+    if best is not None:
+        result.files.append(best)
     report(summary(result))
     return result
+
+
+def _write_best(base: SweepBase, plan: SweepPlan, result: SweepResult) -> Path | None:
+    """best.toml: the spec of the best run, without its [sweep], for `ltvff run`."""
+    best = result.best(1)
+    if not best:
+        return None
+    run = next(run for run in plan.runs if run.key == best[0]["key"])
+    spec = base.spec_for(run)
+    spec.data.pop("sweep", None)
+    return spec.write(result.out / BEST_SPEC)
 
 
 def _values_text(row: dict[str, Any], plan: SweepPlan) -> str:
@@ -199,4 +214,6 @@ def summary(result: SweepResult, n: int = BEST) -> str:
     if len(failures) > 3:
         lines.append(f"  ... {len(failures) - 3} more not ok: see the error column")
     lines.append("wrote " + ", ".join(str(path) for path in result.files))
+    if best:
+        lines.append(f"the best run again, recorded: ltvff run {result.out / BEST_SPEC}")
     return "\n".join(lines)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -13,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from ltvff.cli import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, main
+from ltvff.metrics import METRIC_KEYS
 from ltvff.study import packaged_scenario
 from tests.sweep.test_sweep import SHORT
 
@@ -35,8 +37,14 @@ def test_sweep_prints_the_best_runs_and_writes_its_files(tmp_path, capsys) -> No
     rows = _rows(tmp_path / "runs.csv")
     smallest = min(rows, key=lambda row: float(row["scan_max_abs_e"]))
     assert f"run {smallest['run']}:" in best
-    for name in ("sweep.json", "runs.jsonl", "runs.csv", "runs.parquet", "sweep.png"):
+    for name in ("sweep.json", "runs.jsonl", "runs.csv", "runs.parquet", "sweep.png", "best.toml"):
         assert (tmp_path / name).stat().st_size > 0, name
+    # best.toml is the best run's spec: `ltvff run` of it measures what the sweep measured
+    assert f"ltvff run {tmp_path / 'best.toml'}" in printed
+    again = tmp_path / "again"
+    assert main(["run", str(tmp_path / "best.toml"), "--no-rerun", "--out", str(again)]) == 0
+    metrics = json.loads((again / "metrics.json").read_text())["metrics"]
+    assert metrics == {key: float(smallest[key]) for key in METRIC_KEYS}
 
 
 def test_a_sweep_declared_in_the_spec(tmp_path, capsys) -> None:
