@@ -225,7 +225,7 @@ def parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="KEY=LO:HI",
-        help="a random axis: uniform in [LO, HI], LO:HI:log log-uniform",
+        help="a random axis: uniform in [LO, HI]; LO:HI:log log-uniform, LO:HI:int integers",
     )
     sweep.add_argument("--samples", type=int, metavar="N", help="number of random draws")
     sweep.add_argument("--seed", type=int, metavar="S", help="seed of the random draws (0)")
