@@ -279,6 +279,7 @@ class Simulator:
         self._log_buffer = np.zeros((0 if keep else chunk, width))
         self._store = np.zeros((0, width))  # everything logged so far, when keep
         self._failed: SimulationError | None = None
+        self._blocks = dict(system._flat.blocks)  # as declared, with set_param's changes
 
     @property
     def time(self) -> float:
@@ -414,19 +415,43 @@ class Simulator:
         return self._state[self.system.states[block]].copy()
 
     def set_param(self, name: str, value: Any) -> None:
-        """Change parameter 'block.param' for the samples to come (same shape: no recompiling)."""
+        """Change parameter 'block.param' for the samples to come (same shape: no recompiling).
+
+        Blocks that look at their drivers when bound (feedforward reading its setpoint and
+        POI) are bound again, so that they follow the change; all or nothing is changed."""
         path, _, param = name.rpartition(".")
         if path not in self.system.blocks:
             raise BuildError(f"no block {path!r}; blocks: {', '.join(self.system.blocks)}", name)
-        layout = next(b for b in self.system._layouts if b.path == path)
-        block = self.system.blocks[path]
         try:
-            changed = self.system._flat.blocks[path].with_values(**{param: value})
-            changed = changed.bind(self.system.wiring(path))
-            arrays = changed.kernel_params(changed.rate * self.system.Ts)
+            changed = self._blocks[path].with_values(**{param: value})
         except LtvffError as exc:
             raise exc.at(path) from None
-        if (changed.input_widths(), changed.output_widths(), changed.n_states()) != (
+        flat = self.system._flat
+        blocks = {**self._blocks, path: changed}
+        wired = FlatDiagram(blocks, flat.sources, flat.aliases)
+        updates = []
+        for layout in self.system._layouts:
+            block = blocks[layout.path]
+            if layout.path != path and type(block).bind is Block.bind:
+                continue  # its kernel arrays depend on its own parameters only
+            wiring = Wiring(wired, layout.path, self.system.Ts, self.system.t_end)
+            try:
+                bound = block.bind(wiring)
+                arrays = bound.kernel_params(bound.rate * self.system.Ts)
+            except LtvffError as exc:
+                raise exc.at(layout.path) from None
+            self._check_same_structure(layout, bound, arrays, name)
+            updates += zip(layout.param_slots, arrays.values(), strict=True)
+        for slot, new in updates:
+            self._params[slot][...] = new
+        self._blocks = blocks
+
+    def _check_same_structure(
+        self, layout: BlockLayout, bound: Block, arrays: Mapping[str, np.ndarray], name: str
+    ) -> None:
+        """A BuildError unless the rebound block has the ports, state and arrays it had."""
+        block = self.system.blocks[layout.path]
+        if (bound.input_widths(), bound.output_widths(), bound.n_states()) != (
             block.input_widths(),
             block.output_widths(),
             block.n_states(),
@@ -436,10 +461,10 @@ class Simulator:
             old = self._params[slot]
             if new.shape != old.shape or new.dtype != old.dtype:
                 raise BuildError(
-                    f"this change alters the shape of kernel array {slot}: rebuild the diagram",
+                    f"this change alters the shape of kernel array {slot} of {layout.path}: "
+                    "rebuild the diagram",
                     name,
                 )
-            old[...] = new
 
     def results(self) -> Results:
         """Everything logged so far, with metadata and timings."""
