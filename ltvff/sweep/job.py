@@ -131,7 +131,8 @@ def run_sweep(
             "spec_digest": spec_digest(spec.data, mode),
             "plan": plan.describe(),
             "spec": spec.data,
-        }
+        },
+        {run.key: run.index for run in plan.runs},
     )
     todo = [run for run in plan.runs if run.key not in finished]
     resumed = len(plan.runs) - len(todo)
@@ -147,8 +148,7 @@ def run_sweep(
     finally:
         meter.finish()
         store.close()
-    keys = {run.key for run in plan.runs}
-    rows = [row for row in store.sorted_rows() if row["key"] in keys]
+    rows = store.sorted_rows()
     files = [store.out / name for name in ("sweep.json", "runs.jsonl", "runs.csv")]
     if (store.out / "runs.parquet").exists():
         files.append(store.out / "runs.parquet")

@@ -48,8 +48,9 @@ class SweepStore:
         self._journal: io.TextIOWrapper | None = None
         self._next_write = 0.0
 
-    def open(self, manifest: dict[str, Any]) -> dict[str, dict[str, Any]]:
-        """Start or resume: the finished rows already in `out` (same spec and mode only)."""
+    def open(self, manifest: dict[str, Any], plan: Mapping[str, int]) -> dict[str, dict[str, Any]]:
+        """Start or resume: the finished rows already in `out` of the runs in `plan` (run key
+        -> index), same spec and mode only. Rows of other plans stay in the journal only."""
         self.out.mkdir(parents=True, exist_ok=True)
         previous = self.out / MANIFEST
         if previous.exists():
@@ -66,8 +67,8 @@ class SweepStore:
         write_text_atomic(previous, json.dumps(manifest, indent=2, default=repr) + "\n")
         self._cut_torn_line()
         for row in self._read_journal():
-            if row.get("status") in FINISHED:
-                self.rows[row["key"]] = row
+            if row.get("status") in FINISHED and row["key"] in plan:
+                self.rows[row["key"]] = {**row, "run": plan[row["key"]]}
         self._journal = (self.out / JOURNAL).open("a", encoding="utf-8")
         return dict(self.rows)
 

@@ -173,6 +173,32 @@ def test_an_interrupted_sweep_resumes_where_it_stopped(base_spec, tmp_path: Path
     assert third.ran == []  # nothing left to do
 
 
+def test_a_changed_plan_in_the_same_folder_runs_only_its_new_runs(base_spec, tmp_path) -> None:
+    """A grid grown by one value runs one run; the tables show the plan of the latest sweep."""
+    run_sweep(
+        base_spec,
+        make_plan([parse_grid("blocks.ff.omega_s=1600,2400")]),
+        tmp_path,
+        InProcess(),
+        report=quiet,
+    )
+    grown = StopAfter()
+    plan = make_plan([parse_grid("blocks.ff.omega_s=1600,2000,2400")])
+    result = run_sweep(base_spec, plan, tmp_path, grown, report=quiet)
+    assert grown.ran == [plan.runs[1].key] and result.resumed == 2
+    written = _csv_rows(tmp_path / "runs.csv")
+    assert [(row["run"], row["blocks.ff.omega_s"]) for row in written] == [
+        ("0", "1600"),
+        ("1", "2000"),
+        ("2", "2400"),
+    ]
+    run_sweep(
+        base_spec, make_plan([parse_grid("blocks.ff.omega_s=2400")]), tmp_path, grown, report=quiet
+    )
+    assert [row["blocks.ff.omega_s"] for row in _csv_rows(tmp_path / "runs.csv")] == ["2400"]
+    assert grown.ran == [plan.runs[1].key]  # nothing new ran
+
+
 def test_lost_runs_are_run_again_on_restart(base_spec, tmp_path: Path) -> None:
     plan = make_plan([parse_grid("blocks.ff.omega_s=1600,2000")])
     run_sweep(base_spec, plan, tmp_path, InProcess(), report=quiet)
