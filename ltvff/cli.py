@@ -117,7 +117,14 @@ def command_sweep(args: argparse.Namespace) -> int:
     plan = _sweep_plan(spec, args)
     out = Path(args.out or Path("out") / f"{spec.name}_sweep")
     try:
-        run_sweep(spec, plan, out, _executor(args), mode="python" if args.python else "compiled")
+        run_sweep(
+            spec,
+            plan,
+            out,
+            _executor(args),
+            mode="python" if args.python else "compiled",
+            save_results=args.save_results,
+        )
     except KeyboardInterrupt:
         print(
             f"ltvff: sweep interrupted; finished runs are in {out}: the same command resumes",
@@ -246,6 +253,11 @@ def parser() -> argparse.ArgumentParser:
         help="run on the Dask scheduler at ADDRESS, or 'local' for a LocalCluster",
     )
     sweep.add_argument("--out", metavar="DIR", help="output folder (default out/<scenario>_sweep)")
+    sweep.add_argument(
+        "--save-results",
+        action="store_true",
+        help="also write each run's signals to DIR/results/KEY.npz (column 'results')",
+    )
     add_python(sweep)
     sweep.set_defaults(handler=command_sweep)
 

@@ -26,6 +26,7 @@ from .store import SweepStore, spec_digest
 from .worker import TIMING_COLUMNS, SweepBase
 
 BEST = 5
+RESULTS_FOLDER = "results"
 BEST_SPEC = "best.toml"  # `ltvff run` of it repeats the best run, with its recording
 
 
@@ -61,11 +62,12 @@ class SweepResult:
         return found
 
 
-def columns(plan: SweepPlan) -> list[str]:
-    """The table's columns: identity, swept values, outcome, metrics, timing."""
+def columns(plan: SweepPlan, saved: bool = False) -> list[str]:
+    """The table's columns: identity, swept values, outcome, metrics, timing (and the file of
+    each run's results when they are saved)."""
     head = ["run", "key"] + (["variant"] if plan.variants else [])
     tail = ["status", "error", *METRIC_KEYS, "samples", *TIMING_COLUMNS, "loop_reused", "worker"]
-    return head + list(plan.keys) + tail
+    return head + list(plan.keys) + tail + (["results"] if saved else [])
 
 
 def _bases(spec: Spec, plan: SweepPlan) -> dict[str | None, Spec]:
@@ -116,13 +118,17 @@ def run_sweep(
     mode: str = "compiled",
     progress: bool | None = None,
     report: Callable[[str], None] = print,
+    save_results: bool = False,
 ) -> SweepResult:
-    """Run every planned run not already finished in `out`; rows written as they arrive."""
+    """Run every planned run not already finished in `out`; rows written as they arrive.
+    save_results: each run's results.npz in out/results/KEY.npz (a remote Dask cluster must
+    see the same folder)."""
     started = time.perf_counter()
     check_plan(spec, plan)
     executor = executor or Processes()
-    base = SweepBase(spec, mode)
-    store = SweepStore(Path(out), columns(plan))
+    saved = Path(out).resolve() / RESULTS_FOLDER if save_results else None
+    base = SweepBase(spec, mode, saved)
+    store = SweepStore(Path(out), columns(plan, save_results))
     finished = store.open(
         {
             "scenario": spec.name,

@@ -9,6 +9,7 @@ import os
 import socket
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from blocks import LtvffError, Spec
@@ -29,6 +30,7 @@ class SweepBase:
 
     spec: Spec
     mode: str = "compiled"
+    save_to: Path | None = None  # a folder for each run's results.npz, when wanted
     _variants: dict[str | None, Spec] = field(default_factory=dict, repr=False)
 
     def spec_for(self, run: PlannedRun) -> Spec:
@@ -43,7 +45,8 @@ class SweepBase:
         return Spec(data, base.source, base.extra_sections)
 
     def __getstate__(self) -> dict[str, Any]:
-        return {"spec": self.spec, "mode": self.mode}  # workers resolve variants themselves
+        # workers resolve the variants themselves
+        return {"spec": self.spec, "mode": self.mode, "save_to": self.save_to}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__init__(**state)  # type: ignore[misc]
@@ -97,5 +100,8 @@ def run_one(base: SweepBase, run: PlannedRun) -> dict[str, Any]:
         row.update(results.metadata.get("timing", {}))
         row["samples"] = results.samples
         row["loop_reused"] = system.loop_reused
+        if base.save_to is not None:
+            saved = results.save(base.save_to / f"{run.key}.npz")
+            row["results"] = f"{saved.parent.name}/{saved.name}"
     row["total_s"] = time.perf_counter() - started
     return row

@@ -10,9 +10,10 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
-from blocks import BuildError, Spec
+from blocks import BuildError, Results, Spec
 from ltvff.jobs import measure
 from ltvff.metrics import METRIC_KEYS
 from ltvff.study import SECTIONS, load_scenario, study_settings
@@ -83,6 +84,17 @@ def test_each_structure_is_compiled_once_before_the_workers_start(base_spec, tmp
     result = run_sweep(base_spec, plan, tmp_path, Processes(2), report=quiet)
     assert result.counts() == {"ok": 4}
     assert all(row["loop_reused"] is True for row in result.rows)
+
+
+def test_saved_results_are_the_runs_signals(base_spec, tmp_path: Path) -> None:
+    plan = make_plan([parse_grid("blocks.ff.omega_s=1800,2600")])
+    result = run_sweep(base_spec, plan, tmp_path, Processes(2), report=quiet, save_results=True)
+    for row in result.rows:
+        saved = Results.load(tmp_path / row["results"])
+        spec = load_scenario(None, [*SHORT, *assignments(row, plan.keys)])
+        alone = spec.build().run(samples=1500, progress=False)
+        np.testing.assert_array_equal(saved["err.y"], alone["err.y"])
+        assert saved.metadata["spec"] == spec.data
 
 
 def test_failures_are_recorded_and_the_sweep_goes_on(tmp_path: Path) -> None:

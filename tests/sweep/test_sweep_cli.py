@@ -28,7 +28,7 @@ def _rows(path: Path) -> list[dict[str, str]]:
 
 def test_sweep_prints_the_best_runs_and_writes_its_files(tmp_path, capsys) -> None:
     grid = ["--grid", "blocks.ff.omega_s=1800,2600", "--grid", "blocks.ff.zeta_s=0.1,0.3"]
-    code = main(["sweep", *SET, *grid, "--workers", "2", "--out", str(tmp_path)])
+    code = main(["sweep", *SET, *grid, "--workers", "2", "--out", str(tmp_path), "--save-results"])
     assert code == EXIT_OK
     printed = capsys.readouterr().out
     assert "4 runs (4 ok); 4 ran in" in printed and "on 2 workers" in printed
@@ -36,6 +36,7 @@ def test_sweep_prints_the_best_runs_and_writes_its_files(tmp_path, capsys) -> No
     best = next(line for line in printed.splitlines() if line.startswith("  1. "))
     rows = _rows(tmp_path / "runs.csv")
     smallest = min(rows, key=lambda row: float(row["scan_max_abs_e"]))
+    assert all((tmp_path / row["results"]).stat().st_size > 0 for row in rows)
     assert f"run {smallest['run']}:" in best
     for name in ("sweep.json", "runs.jsonl", "runs.csv", "runs.parquet", "sweep.png", "best.toml"):
         assert (tmp_path / name).stat().st_size > 0, name
