@@ -7,6 +7,7 @@ import contextlib
 import json
 import math
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -56,10 +57,7 @@ class SweepResult:
 
     def counts(self) -> dict[str, int]:
         """Rows per status."""
-        found: dict[str, int] = {}
-        for row in self.rows:
-            found[row["status"]] = found.get(row["status"], 0) + 1
-        return found
+        return dict(Counter(row["status"] for row in self.rows))
 
 
 def columns(plan: SweepPlan, saved: bool = False) -> list[str]:
