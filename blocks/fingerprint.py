@@ -77,8 +77,24 @@ def reachable_functions(*objects: Any) -> list[types.FunctionType]:
     return list(found.values())
 
 
+_FINGERPRINTS: dict[tuple[Any, ...], str] = {}
+
+
 def fingerprint(*objects: Any) -> str:
-    """Hex digest of the sources and frozen constants reachable from the given functions."""
+    """Hex digest of the sources and frozen constants reachable from the given functions.
+
+    Remembered per tuple of function objects: their code does not change while they live
+    (an edited module imported again gives new objects), and every build asks again."""
+    try:
+        return _FINGERPRINTS[objects]
+    except KeyError:
+        found = _FINGERPRINTS[objects] = _fingerprint(objects)
+        return found
+    except TypeError:  # an unhashable object among them
+        return _fingerprint(objects)
+
+
+def _fingerprint(objects: tuple[Any, ...]) -> str:
     digest = hashlib.sha256()
     for func in reachable_functions(*objects):
         digest.update(f"{func.__module__}.{func.__qualname__}\n{_source(func)}".encode())

@@ -10,6 +10,7 @@ in magnitude over the unit-gain crossings, the modulus margin min |1 + L|.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -186,11 +187,29 @@ def unstable_positions(
     positions: Iterable[float],
     n_modes: int = 5,
 ) -> list[float]:
-    """The r_p values whose frozen sampled closed loop has an eigenvalue on or outside |z| = 1."""
-    r = [float(value) for value in positions]
+    """The r_p values whose frozen sampled closed loop has an eigenvalue on or outside |z| = 1.
+
+    Remembered for the last inputs seen: every build of a diagram checks its loop, and the
+    runs of a sweep mostly repeat the plant and controller (2-3 ms per build)."""
+    matrices = tuple((m.shape, np.ascontiguousarray(m, dtype=float).tobytes()) for m in controller)
+    r = tuple(float(value) for value in positions)
+    return list(_unstable_positions(params, matrices, float(Ts), r, int(n_modes)))
+
+
+@functools.lru_cache(maxsize=32)
+def _unstable_positions(
+    params: BeamParameters,
+    matrices: tuple[tuple[tuple[int, ...], bytes], ...],
+    Ts: float,
+    r: tuple[float, ...],
+    n_modes: int,
+) -> tuple[float, ...]:
+    controller = DiscreteStateSpace(
+        *(np.frombuffer(data).reshape(shape) for shape, data in matrices)
+    )
     plants = discrete_plants(params, n_modes, r, Ts)
-    return [
+    return tuple(
         r_p
         for r_p, plant in zip(r, plants, strict=True)
         if spectral_radius(plant, controller) >= 1.0
-    ]
+    )
