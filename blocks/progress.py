@@ -15,11 +15,14 @@ if TYPE_CHECKING:
 class Logger(Protocol):
     """What a run hands its chunks to: results files, rerun recordings, progress bars.
 
-    start/finish bracket one call of Simulator.advance (System.run is one such call).
+    start/finish bracket one call of Simulator.advance (System.run is one such call), or
+    for a simulator's own loggers (system.simulator(loggers=...)) every advance until
+    Simulator.close().
     """
 
     def start(self, system: System, samples: int) -> None:
-        """Called once before the first chunk, with the number of samples to come."""
+        """Called once before the first chunk, with the number of samples to come (0 when
+        unknown: a simulator's own loggers)."""
 
     def chunk(self, t: np.ndarray, signals: dict[str, np.ndarray]) -> None:
         """Called after each chunk with its time vector and logged signals (read-only arrays,

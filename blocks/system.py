@@ -222,9 +222,10 @@ class System:
             raise BuildError(f"t_end must be a positive number of seconds, got {t_end!r}", "t_end")
         return max(1, round(t_end / self.Ts))
 
-    def simulator(self, chunk: int = DEFAULT_CHUNK) -> Simulator:
-        """A fresh simulation of this system at t = 0."""
-        return Simulator(self, chunk)
+    def simulator(self, chunk: int = DEFAULT_CHUNK, loggers: Iterable[Logger] = ()) -> Simulator:
+        """A fresh simulation of this system at t = 0; `loggers` record every advance of it
+        (one recording of a session) until `close()`."""
+        return Simulator(self, chunk, loggers=loggers)
 
     def run(
         self,
@@ -263,7 +264,13 @@ class System:
 class Simulator:
     """The numbers of one run of a System: signals, states, parameters, the sample reached."""
 
-    def __init__(self, system: System, chunk: int = DEFAULT_CHUNK, keep: bool = True) -> None:
+    def __init__(
+        self,
+        system: System,
+        chunk: int = DEFAULT_CHUNK,
+        keep: bool = True,
+        loggers: Iterable[Logger] = (),
+    ) -> None:
         if not (isinstance(chunk, int) and chunk > 0):
             raise BuildError(f"chunk must be a positive integer, got {chunk!r}", "chunk")
         self.system = system
@@ -280,6 +287,8 @@ class Simulator:
         self._store = np.zeros((0, width))  # everything logged so far, when keep
         self._failed: SimulationError | None = None
         self._blocks = dict(system._flat.blocks)  # as declared, with set_param's changes
+        self._session = list(loggers)  # started at the first advance, finished by close()
+        self._session_started: list[Logger] = []
 
     @property
     def time(self) -> float:
@@ -287,20 +296,45 @@ class Simulator:
         return self.k * self.system.Ts
 
     def advance(self, samples: int, loggers: Iterable[Logger] = ()) -> None:
-        """Compute the next `samples` samples, handing each chunk to the loggers."""
+        """Compute the next `samples` samples, handing each chunk to the loggers of this call
+        (started and finished around it) and to the simulator's own (see close())."""
         if self._failed is not None:
             raise self._failed
         if not (isinstance(samples, int | np.integer) and samples >= 0):
             raise BuildError(f"samples must be a non-negative integer, got {samples!r}")
+        self._start_session()
         started: list[Logger] = []
         try:
             for logger in loggers:
                 logger.start(self.system, int(samples))
                 started.append(logger)
-            self._advance(int(samples), started)
+            self._advance(int(samples), [*self._session_started, *started])
+        except SimulationError:
+            self.close()  # nothing more can come: the session's recordings are complete
+            raise
         finally:
             for logger in started:
                 logger.finish()
+
+    def _start_session(self) -> None:
+        """Start the simulator's own loggers once, before its first chunk (samples unknown: 0)."""
+        while self._session:
+            logger = self._session.pop(0)
+            logger.start(self.system, 0)
+            self._session_started.append(logger)
+
+    def close(self) -> None:
+        """Finish the simulator's own loggers (a recording of every advance is complete);
+        closing twice does nothing."""
+        started, self._session_started, self._session = self._session_started, [], []
+        for logger in started:
+            logger.finish()
+
+    def __enter__(self) -> Simulator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def advance_to(self, t: float, loggers: Iterable[Logger] = ()) -> None:
         """Compute every sample before time `t` (k Ts < t)."""

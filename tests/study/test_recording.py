@@ -205,16 +205,48 @@ def test_two_recordings_of_one_run_coexist(system: System, tmp_path: Path) -> No
     assert len(read_rrd(second).times["/signals/g/y"]) == 500
 
 
-def test_a_failed_run_keeps_what_it_recorded(tmp_path: Path) -> None:
+def test_a_simulator_records_every_advance_until_closed(system: System, tmp_path: Path) -> None:
+    """One recording of a stepped session: two advances around a parameter change."""
+    path = tmp_path / "session.rrd"
+    with system.simulator(loggers=[RerunRecording(path, signals=["g.y"])]) as simulator:
+        simulator.advance(3000)
+        simulator.set_param("g.gain", -4.0)
+        simulator.advance_to(7.5)  # to sample 7500
+        assert not path.exists()  # published when the session closes
+    results = simulator.results()
+    recorded = read_rrd(path)
+    np.testing.assert_array_equal(recorded.times["/signals/g/y"], nanoseconds(np.arange(7500)))
+    np.testing.assert_array_equal(recorded.values("/signals/g/y", SCALARS)[:, 0], results["g.y"])
+    source = np.sin(2 * np.pi * 3.0 * np.arange(7500) * Ts)
+    np.testing.assert_allclose(results["g.y"][:3000], -2.0 * source[:3000], atol=1e-12)
+    np.testing.assert_allclose(results["g.y"][3000:], -4.0 * source[3000:], atol=1e-12)
+    simulator.close()  # closing again does nothing
+
+
+def test_a_failed_session_publishes_its_recording(tmp_path: Path) -> None:
+    path = tmp_path / "session.rrd"
+    simulator = diverging().build(Ts=Ts).simulator(loggers=[RerunRecording(path, signals=["q.y"])])
+    simulator.advance(200)
+    with pytest.raises(SimulationError):
+        simulator.advance(800)
+    assert len(read_rrd(path).times["/signals/q/y"]) == 500
+
+
+def diverging() -> Diagram:
+    """1 / x with x zero at t = 0.5 s."""
     d = Diagram("diverging")
     d.add("one", "constant", value=1.0)
-    d.add("x", "ramp", slope=1.0, initial=-0.5)  # zero at t = 0.5 s: 1 / x is infinite there
+    d.add("x", "ramp", slope=1.0, initial=-0.5)
     d.add("q", "product", ops="*/")
     d.connect("one.y", "q.u1")
     d.connect("x.y", "q.u2")
+    return d
+
+
+def test_a_failed_run_keeps_what_it_recorded(tmp_path: Path) -> None:
     path = tmp_path / "r.rrd"
     with pytest.raises(SimulationError):
-        d.build(Ts=Ts).run(t_end=1.0, loggers=[RerunRecording(path, signals=["q.y"])])
+        diverging().build(Ts=Ts).run(t_end=1.0, loggers=[RerunRecording(path, signals=["q.y"])])
     assert len(read_rrd(path).times["/signals/q/y"]) == 500
 
 
