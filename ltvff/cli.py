@@ -77,6 +77,8 @@ def _sweep_plan(spec: Spec, args: argparse.Namespace) -> SweepPlan:
     random = [parse_random(text) for text in args.random]
     if not (grid or random):
         grid, random = declared.get("grid", []), declared.get("random", [])
+    if args.samples is not None and not random:
+        raise LtvffError("draws need random axes: give --random KEY=LO:HI", "--samples")
     chosen: Any = args.variant or args.variants or declared.get("variants", False)
     if chosen is True:
         chosen = list(study.variants(spec))

@@ -93,6 +93,7 @@ def test_a_sweep_declared_in_the_spec(tmp_path, capsys) -> None:
         (["--grid", "blocks.ff.omegas=1,2"], "ltvff: error: blocks.ff.omegas: a ff_resonant_ltv"),
         (["--grid", "blocks.ff.omega_s"], "ltvff: error: --grid: must read KEY=VALUES"),
         (["--random", "blocks.ff.zeta_s=0.1:0.3"], "ltvff: error: --samples: random axes need"),
+        (["--samples", "5", "--grid", "a.b=1"], "ltvff: error: --samples: draws need random"),
         (["--variant", "fast"], "ltvff: error: --variant: no variant 'fast'; declared: none, acc"),
         (["--dask", "tcp://127.0.0.1:9", "--workers", "2", "--grid", "a.b=1"], "--workers: a Dask"),
         (["--workers", "-1", "--grid", "blocks.ff.zeta_s=0.1"], "--workers: must be a positive"),
