@@ -20,7 +20,6 @@ from ltvff.study import StudySettings, study_settings, variants
 
 from .plan import PlannedRun
 
-STATUSES = ("ok", "failed", "diverged", "lost")
 TIMING_COLUMNS = ("build_s", "compile_s", "run_s", "total_s")
 
 
@@ -58,7 +57,8 @@ def worker_name() -> str:
 
 
 def empty_row(run: PlannedRun, status: str, error: str) -> dict[str, Any]:
-    """A row of a run that produced no measurement (failed, diverged or lost)."""
+    """A row without measurements; status: ok, failed (build or bug), diverged (numerical
+    stop) or lost (its worker died)."""
     return {
         "run": run.index,
         "key": run.key,
