@@ -1,6 +1,7 @@
-"""The figure of a sweep: the metric against a 1-D grid (a line per variant), a heat map over a
-2-D grid (a panel per variant), the metric against each key of a random sweep, or a bar per
-variant. Failed runs leave gaps (grey cells in a heat map)."""
+"""The figure of a sweep: the metric against a 1-D grid (a line per variant; with random
+draws, their median and range), a heat map over a 2-D grid (a panel per variant), the metric
+against each key of a random sweep, or a bar per variant. Failed runs leave gaps (grey cells
+in a heat map)."""
 
 from __future__ import annotations
 
@@ -62,18 +63,31 @@ def _axis_positions(ax: Axes, values: Sequence[Any], key: str, which: str) -> np
 
 
 def _line(result: SweepResult) -> Figure:
-    axis, metric = result.plan.grid[0], result.plan.metric
+    """The metric against the one grid axis, a line per variant; with random draws, the
+    median over the draws and their range shaded (robustness of each grid point)."""
+    plan = result.plan
+    axis, metric = plan.grid[0], plan.metric
     figure = Figure(figsize=(7, 4.2), layout="constrained")
     ax = figure.add_subplot()
     x = _axis_positions(ax, axis.values, axis.key, "x")
     for variant, rows in _by_variant(result).items():
-        y = [_metric([r for r in rows if r[axis.key] == v], metric) for v in axis.values]
-        ax.plot(x, y, "o-", label=variant or result.plan.metric)
+        values = [
+            [r[metric] * NM for r in rows if r[axis.key] == v and r["status"] == "ok"]
+            for v in axis.values
+        ]
+        median = [float(np.median(v)) if v else math.nan for v in values]
+        (line,) = ax.plot(x, median, "o-", label=variant or metric)
+        if plan.random:
+            low = [min(v) if v else math.nan for v in values]
+            high = [max(v) if v else math.nan for v in values]
+            ax.fill_between(x, low, high, color=line.get_color(), alpha=0.2, lw=0)
     ax.set_yscale("log")
     ax.set_ylabel(_label(metric))
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title(f"{metric} against {axis.key}")
+    drawn = ", ".join(a.key for a in plan.random)
+    spread = f": median and range over {plan.samples} draws of {drawn}" if plan.random else ""
+    ax.set_title(f"{metric} against {axis.key}{spread}", fontsize=9)
     return figure
 
 
@@ -172,20 +186,16 @@ def _bars(result: SweepResult) -> Figure:
 
 
 def sweep_figure(result: SweepResult) -> Figure | None:
-    """The figure that suits the sweep's shape, or None (a grid with random draws, 3+ axes,
+    """The figure that suits the sweep's shape, or None (3+ grid axes, 2 with random draws,
     or no finished run)."""
     plan = result.plan
     if not any(row["status"] == "ok" for row in result.rows):
         return None
-    if plan.random and not plan.grid:
-        return _scatter(result)
-    if plan.random:
-        return None
+    if not plan.grid:
+        return _scatter(result) if plan.random else _bars(result)
     if len(plan.grid) == 1:
         return _line(result)
-    if len(plan.grid) == 2:
-        return _heat_map(result)
-    return _bars(result) if not plan.grid else None
+    return _heat_map(result) if len(plan.grid) == 2 and not plan.random else None
 
 
 def save_sweep_figure(result: SweepResult) -> Path | None:
