@@ -6,10 +6,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from blocks import Block, LtvffError, SimulationError, Spec, block_types
-from ltvff import study
 from ltvff.metrics import METRIC_KEYS
 from ltvff.study import load_scenario
 
@@ -68,31 +67,17 @@ def command_compare(args: argparse.Namespace) -> int:
 
 
 def _sweep_plan(spec: Spec, args: argparse.Namespace) -> SweepPlan:
-    """The plan of `ltvff sweep`: the spec's [sweep], the command line's axes replacing its axes
-    when it gives any, and its samples, seed, metric and variants replacing the spec's."""
-    from ltvff.sweep import declared_sweep, make_plan, parse_grid, parse_random
+    """The plan of `ltvff sweep`: the spec's [sweep] with the command line's on top."""
+    from ltvff.sweep import parse_grid, parse_random, sweep_plan
 
-    declared = declared_sweep(spec.data["sweep"]) if "sweep" in spec.data else {}
-    grid = [parse_grid(text) for text in args.grid]
-    random = [parse_random(text) for text in args.random]
-    if not (grid or random):
-        grid, random = declared.get("grid", []), declared.get("random", [])
-    if args.samples is not None and not random:
-        raise LtvffError("draws need random axes: give --random KEY=LO:HI", "--samples")
-    chosen: Any = args.variant or args.variants or declared.get("variants", False)
-    if chosen is True:
-        chosen = list(study.variants(spec))
-    if not isinstance(chosen, list | bool) or not all(isinstance(v, str) for v in chosen or []):
-        raise LtvffError(
-            f"must be true or a list of variant names, got {chosen!r}", "sweep.variants"
-        )
-    return make_plan(
-        grid,
-        random,
-        samples=args.samples if args.samples is not None else declared.get("samples"),
-        seed=args.seed if args.seed is not None else declared.get("seed"),
-        variants=chosen or (),
-        metric=args.metric or declared.get("metric", "scan_max_abs_e"),
+    return sweep_plan(
+        spec,
+        [parse_grid(text) for text in args.grid],
+        [parse_random(text) for text in args.random],
+        samples=args.samples,
+        seed=args.seed,
+        variants=args.variant or args.variants,
+        metric=args.metric,
     )
 
 

@@ -6,6 +6,7 @@ result = run_sweep(spec, plan, "out/sweep")      # runs.csv, runs.parquet, sweep
 result.best(3)
 """
 
+from .compose import sweep_plan
 from .executors import Dask, InProcess, Processes
 from .job import SweepResult, run_sweep
 from .plan import (
@@ -35,4 +36,5 @@ __all__ = [
     "parse_random",
     "random_axis",
     "run_sweep",
+    "sweep_plan",
 ]

@@ -145,3 +145,20 @@ def test_bad_declared_sweeps_name_the_key(table: dict, key: str) -> None:
     with pytest.raises(BuildError) as error:
         declared_sweep(table)
     assert error.value.key == key
+
+
+def test_the_spec_sweep_with_the_callers_on_top() -> None:
+    from ltvff.study import load_scenario
+    from ltvff.sweep import sweep_plan
+
+    spec = load_scenario()
+    spec.data["sweep"] = {"grid": {"blocks.ff.zeta_s": [0.1, 0.2]}, "variants": True}
+    declared = sweep_plan(spec)
+    assert declared.keys == ("blocks.ff.zeta_s",) and len(declared.variants) == 7
+    mine = sweep_plan(spec, [parse_grid("blocks.fb.crossover_hz=90,110,130")], variants=["acc"])
+    assert mine.keys == ("blocks.fb.crossover_hz",) and mine.variants == ("acc",)
+    assert len(mine.runs) == 3
+    spec.data["sweep"]["variants"] = "all"
+    with pytest.raises(BuildError) as error:
+        sweep_plan(spec)
+    assert error.value.key == "sweep.variants"
