@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from blocks import BuildError
+from ltvff.cli import main
 from ltvff.jobs import measure
 from ltvff.metrics import write_json
 from ltvff.study import load_scenario, packaged_scenario, study_settings
@@ -57,6 +58,20 @@ def sweep_runs(executor: Executor) -> None:
         spec = load_scenario(str(packaged_scenario()), [])
         result = run_sweep(spec, PLAN, out, executor, progress=False, report=lambda _: 0)
         assert result.counts() == {"ok": len(PLAN.runs)}, result.counts()
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def cli_runs(n: int) -> float:
+    """Runs per second of literal `ltvff run --no-rerun --set ...` calls in this process (they
+    also write results.npz, metrics.json and four figures: for information only)."""
+    out = Path(tempfile.mkdtemp(prefix="ltvff-run-bench-"))
+    try:
+        started = time.perf_counter()
+        for run in PLAN.runs[:n]:
+            assignments = [arg for k, v in run.values.items() for arg in ("--set", f"{k}={v!r}")]
+            assert main(["run", *assignments, "--no-rerun", "--out", str(out)]) == 0
+        return n / (time.perf_counter() - started)
     finally:
         shutil.rmtree(out, ignore_errors=True)
 
@@ -106,6 +121,7 @@ def test_report_sweep_efficiency(
         "target": TARGET,
         "meets_target": swept >= TARGET * cores * serial,
         "dask_local_runs_per_s": on_dask,
+        "ltvff_run_cli_runs_per_s": cli_runs(10),
     }
     write_json(request.config.rootpath / RESULTS, numbers)
     with capsys.disabled():
