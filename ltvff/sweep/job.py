@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from blocks import BuildError, LtvffError, Spec
+from blocks import BuildError, Spec
 from ltvff.metrics import METRIC_KEYS
 from ltvff.study import variants
 
@@ -64,7 +64,8 @@ def columns(plan: SweepPlan, saved: bool = False) -> list[str]:
     """The table's columns: identity, swept values, outcome, metrics, timing (and the file of
     each run's results when they are saved)."""
     head = ["run", "key"] + (["variant"] if plan.variants else [])
-    tail = ["status", "error", *METRIC_KEYS, "samples", *TIMING_COLUMNS, "loop_reused", "worker"]
+    tail = ["status", "error", "warnings", *METRIC_KEYS, "samples", *TIMING_COLUMNS]
+    tail += ["loop_reused", "worker"]
     return head + list(plan.keys) + tail + (["results"] if saved else [])
 
 
@@ -104,7 +105,7 @@ def _warm(base: SweepBase, plan: SweepPlan, runs: Sequence[PlannedRun]) -> None:
         shape = tuple(json.dumps(run.values[key]) for key in structural[run.variant])
         first.setdefault((run.variant, *shape), run)
     for run in first.values():
-        with contextlib.suppress(LtvffError):  # it fails again in its worker, with its row
+        with contextlib.suppress(Exception):  # it fails again in its worker, with its row
             base.spec_for(run).build(base.mode)
 
 

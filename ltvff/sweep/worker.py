@@ -8,6 +8,7 @@ import math
 import os
 import socket
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -66,6 +67,7 @@ def empty_row(run: PlannedRun, status: str, error: str) -> dict[str, Any]:
         **run.values,
         "status": status,
         "error": error,
+        "warnings": "",
         **dict.fromkeys(METRIC_KEYS, math.nan),
         "samples": 0,
         **dict.fromkeys(TIMING_COLUMNS, math.nan),
@@ -85,8 +87,10 @@ def run_one(base: SweepBase, run: PlannedRun) -> dict[str, Any]:
     exception (a bug in a block must not stop the other runs either)."""
     started = time.perf_counter()
     try:
-        spec = base.spec_for(run)
-        outcome = measure(spec, _settings(spec), base.mode)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            spec = base.spec_for(run)
+            outcome = measure(spec, _settings(spec), base.mode)
     except LtvffError as exc:
         row = empty_row(run, "failed", str(exc))
     except Exception as exc:  # a bug in a block: recorded in the row, the sweep goes on
@@ -103,5 +107,6 @@ def run_one(base: SweepBase, run: PlannedRun) -> dict[str, Any]:
         if base.save_to is not None:
             saved = results.save(base.save_to / f"{run.key}.npz")
             row["results"] = f"{saved.parent.name}/{saved.name}"
+    row["warnings"] = "; ".join(dict.fromkeys(str(w.message) for w in caught))
     row["total_s"] = time.perf_counter() - started
     return row

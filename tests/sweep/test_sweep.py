@@ -112,6 +112,8 @@ def test_failures_are_recorded_and_the_sweep_goes_on(tmp_path: Path) -> None:
         assert all(math.isnan(row[key]) for key in METRIC_KEYS)
     unstable = by_values[(2000, 5000)]
     assert unstable["status"] == "diverged" and "non-finite" in unstable["error"]
+    assert "feedback loop around plant is unstable" in unstable["warnings"]  # said at build
+    assert by_values[(2000, 100)]["warnings"] == ""
     assert result.counts() == {"ok": 1, "failed": 2, "diverged": 1}
     assert sweep_figure(result) is not None  # the heat map shows the failed cells grey
 
