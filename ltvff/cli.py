@@ -19,12 +19,23 @@ if TYPE_CHECKING:
 EXIT_OK, EXIT_USAGE, EXIT_BAD_INPUT, EXIT_NUMERICAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
+def _output_folder(path: str | Path) -> Path:
+    """The output folder, created now: a folder that cannot be made fails before the run."""
+    folder = Path(path)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        message = f"cannot create the output folder {folder}: {exc.strerror}"
+        raise LtvffError(message, "--out") from None
+    return folder
+
+
 def command_run(args: argparse.Namespace) -> int:
     """Run one diagram: results.npz, metrics.json, recording.rrd and figures in the folder."""
     from ltvff.jobs import run_job
 
     spec = load_scenario(args.spec, args.set)
-    out = Path(args.out or Path("out") / spec.name)
+    out = _output_folder(args.out or Path("out") / spec.name)
     try:
         outcome = run_job(
             spec,
@@ -60,7 +71,7 @@ def command_compare(args: argparse.Namespace) -> int:
     from ltvff.jobs import compare_job
 
     spec = load_scenario(args.spec, args.set)
-    out = Path(args.out or Path("out") / spec.name)
+    out = _output_folder(args.out or Path("out") / spec.name)
     compare_job(spec, out, mode="python" if args.python else "compiled")
     print(f"wrote {out / 'comparison.json'}, {out / 'comparison.md'} and figures in {out}")
     return EXIT_OK
@@ -102,7 +113,7 @@ def command_sweep(args: argparse.Namespace) -> int:
 
     spec = load_scenario(args.spec, args.set)
     plan = _sweep_plan(spec, args)
-    out = Path(args.out or Path("out") / f"{spec.name}_sweep")
+    out = _output_folder(args.out or Path("out") / f"{spec.name}_sweep")
     try:
         run_sweep(
             spec,
@@ -272,6 +283,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("ltvff: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except OSError as exc:  # a file that cannot be read or written (disk full, permissions)
+        print(f"ltvff: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
 
 
 if __name__ == "__main__":

@@ -75,3 +75,14 @@ def test_help_exits_zero(capsys):
         main(["--help"])
     assert info.value.code == 0
     assert "run" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("command", ["run", "compare", "sweep"])
+def test_an_output_folder_that_cannot_be_made_is_refused_before_running(command, tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")  # a file where the folder's parent should be
+    extra = ["--grid", "blocks.ff.zeta_s=0.1,0.2"] if command == "sweep" else []
+    assert main([command, *extra, "--out", str(blocker / "out")]) == EXIT_BAD_INPUT
+    error = capsys.readouterr().err
+    assert error.startswith("ltvff: error: --out: cannot create the output folder")
+    assert "Traceback" not in error
