@@ -20,8 +20,8 @@ from ltvff.metrics import METRIC_KEYS
 from ltvff.study import variants
 
 from .executors import Executor, Processes
-from .keys import key_problem, numeric_key
-from .plan import PlannedRun, SweepPlan
+from .keys import key_problem, numeric_key, value_problem
+from .plan import PlannedRun, RandomAxis, SweepPlan
 from .progress import SweepProgress
 from .store import SweepStore, spec_digest
 from .worker import TIMING_COLUMNS, SweepBase
@@ -81,7 +81,8 @@ def _bases(spec: Spec, plan: SweepPlan) -> dict[str | None, Spec]:
 
 
 def check_plan(spec: Spec, plan: SweepPlan) -> None:
-    """Every swept key settable in at least one of the swept specs; [study] present."""
+    """Every swept key settable, and every grid value and random bound accepted by its block,
+    in at least one of the swept specs; [study] present. Refused before anything runs."""
     if "study" not in spec.data:
         raise BuildError("a sweep measures the [study] error signal; the spec has none", "study")
     bases = _bases(spec, plan)
@@ -89,6 +90,17 @@ def check_plan(spec: Spec, plan: SweepPlan) -> None:
         problems = [key_problem(base, key) for base in bases.values()]
         if all(problems):
             raise BuildError(str(problems[0]), key)
+    settable = {k: [b for b in bases.values() if key_problem(b, k) is None] for k in plan.keys}
+    tried = [(a.key, v) for a in plan.grid for v in a.values]
+    tried += [(a.key, _bound(a, v)) for a in plan.random for v in (a.low, a.high)]
+    for key, value in tried:
+        refusals = [value_problem(base, key, value) for base in settable[key]]
+        if all(refusals):
+            raise BuildError(f"{value!r} is refused: {refusals[0]}", key)
+
+
+def _bound(axis: RandomAxis, value: float) -> float | int:
+    return int(value) if axis.integer else value
 
 
 def _warm(base: SweepBase, plan: SweepPlan, runs: Sequence[PlannedRun]) -> None:

@@ -63,3 +63,15 @@ def numeric_key(spec: Spec, key: str) -> bool:
     _, declared = _declared(spec, key)
     param = (declared or {}).get(parts[-1])
     return param is not None and param.kind == "number"
+
+
+def value_problem(spec: Spec, key: str, value: Any) -> str | None:
+    """Why `value` is refused for `key` by the block that declares it (kind, shape, bounds),
+    or None; cross-checks with other values are left to the run."""
+    data = copy.deepcopy(spec.data)
+    set_dotted(data, key, value)
+    try:
+        Spec(data, spec.source, spec.extra_sections).diagram()
+    except LtvffError as exc:
+        return exc.message if exc.key == key else None
+    return None

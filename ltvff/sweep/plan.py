@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from blocks import BuildError
+from blocks.spec import parse_assignment
 from ltvff.metrics import METRIC_KEYS
 
 DEFAULT_METRIC = "scan_max_abs_e"
@@ -166,8 +167,8 @@ def parse_grid(text: str) -> GridAxis:
         return GridAxis(key, tuple(_spaced(key, low, high, n, log)))
     try:
         values = tomllib.loads(f"v = [{raw}]")["v"]
-    except tomllib.TOMLDecodeError:
-        values = [part.strip() for part in raw.split(",")]
+    except tomllib.TOMLDecodeError:  # bare strings among them: each value on its own
+        values = [parse_assignment(f"{key}={part}")[1] for part in raw.split(",")]
     return grid_axis(key, values, "--grid")
 
 

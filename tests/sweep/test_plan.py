@@ -13,6 +13,7 @@ from ltvff.sweep.plan import run_key
 def test_grid_values_are_toml_values_or_bare_strings() -> None:
     assert parse_grid("blocks.ff.omega_s=1500, 2e3,2500.5").values == (1500, 2000.0, 2500.5)
     assert parse_grid("blocks.ff.k1_form=printed,corrected").values == ("printed", "corrected")
+    assert parse_grid("a.b=abc,-5, 2.5").values == ("abc", -5, 2.5)  # each on its own
     assert parse_grid('blocks.x.f="m:f", "m:g"').values == ("m:f", "m:g")
     assert parse_grid("blocks.g.gain=[1.0, 2.0], [3.0, 4.0]").values == ([1.0, 2.0], [3.0, 4.0])
 

@@ -287,6 +287,9 @@ def test_variants_without_a_swept_parameter_fail_by_name(base_spec, tmp_path: Pa
         ("blocks.nothing.gain=1,2", "no 'nothing'"),
         ("sim.dt=1,2", "sim has no key 'dt'"),
         ("study.window=1,2", "study has no key 'window'"),
+        ("blocks.ff.omega_s=2000,abc", "'abc' is refused: must be a number"),
+        ("blocks.ff.omega_s=2000,-5", "-5 is refused: must be > 0"),
+        ("blocks.plant.n_modes=5,2.5", "2.5 is refused"),
     ],
 )
 def test_keys_that_cannot_be_swept_are_refused_by_name(base_spec, tmp_path, axis, message) -> None:
