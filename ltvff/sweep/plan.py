@@ -39,6 +39,7 @@ from blocks.spec import parse_assignment
 from ltvff.metrics import METRIC_KEYS
 
 DEFAULT_METRIC = "scan_max_abs_e"
+MAX_RUNS = 10**6  # a plan is held in memory, with a key per run
 SWEEP_KEYS = ("grid", "random", "samples", "seed", "variants", "metric")
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _RANGE = re.compile(rf"^({_NUMBER}):({_NUMBER}):(\d+)(?::(log))?$")
@@ -256,6 +257,13 @@ def make_plan(
     check_samples(samples, seed, random, "--")
     if not grid and not random and not variants:
         raise BuildError("nothing to sweep: give --grid, --random or --variants", "sweep")
+    count = math.prod(len(a.values) for a in grid) * max(len(variants), 1)
+    count *= int(samples or 1) if random else 1
+    if count > MAX_RUNS:
+        raise BuildError(
+            f"{count} runs is beyond a sweep's limit of {MAX_RUNS}: split it into several",
+            "sweep",
+        )
     return SweepPlan(
         grid=tuple(grid),
         random=tuple(random),

@@ -103,6 +103,8 @@ def test_plans_need_something_to_sweep_and_samples_for_draws() -> None:
     with pytest.raises(BuildError, match="samples") as error:
         make_plan([], [parse_random("a.z=0:1")])
     assert error.value.key == "--samples"
+    with pytest.raises(BuildError, match="beyond a sweep's limit"):
+        make_plan([], [parse_random("a.z=0:1")], samples=10**7)
     with pytest.raises(BuildError, match="swept twice"):
         make_plan([parse_grid("a.x=1,2")], [parse_random("a.x=0:1")], samples=2)
     with pytest.raises(BuildError, match="scan_max_abs_e") as error:
