@@ -27,6 +27,10 @@ from .store import SweepStore, spec_digest
 from .worker import TIMING_COLUMNS, SweepBase
 
 BEST = 5
+STUDY_NEEDED = (
+    "a sweep measures the [study] error signal and the spec has none: add a [study] table "
+    "(error = 'err.y', and scan_interval = [t0, t1] or setpoint = 'NAME')"
+)
 RESULTS_FOLDER = "results"
 BEST_SPEC = "best.toml"  # `ltvff run` of it repeats the best run, with its recording
 
@@ -84,7 +88,7 @@ def check_plan(spec: Spec, plan: SweepPlan) -> None:
     """Every swept key settable, and every grid value and random bound accepted by its block,
     in at least one of the swept specs; [study] present. Refused before anything runs."""
     if "study" not in spec.data:
-        raise BuildError("a sweep measures the [study] error signal; the spec has none", "study")
+        raise BuildError(STUDY_NEEDED, "study")
     bases = _bases(spec, plan)
     for key in plan.keys:
         problems = [key_problem(base, key) for base in bases.values()]

@@ -17,7 +17,7 @@ from blocks import LtvffError, Spec
 from blocks.spec import set_dotted
 from ltvff.jobs import measure
 from ltvff.metrics import METRIC_KEYS
-from ltvff.study import StudySettings, study_settings, variants
+from ltvff.study import study_settings, variants
 
 from .plan import PlannedRun
 
@@ -76,12 +76,6 @@ def empty_row(run: PlannedRun, status: str, error: str) -> dict[str, Any]:
     }
 
 
-def _settings(spec: Spec) -> StudySettings:
-    if "study" not in spec.data:
-        raise LtvffError("a sweep measures the [study] error signal; the spec has none", "study")
-    return study_settings(spec)
-
-
 def run_one(base: SweepBase, run: PlannedRun) -> dict[str, Any]:
     """Build, run and measure one planned run; a failure is a row with its error, never an
     exception (a bug in a block must not stop the other runs either)."""
@@ -90,7 +84,7 @@ def run_one(base: SweepBase, run: PlannedRun) -> dict[str, Any]:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             spec = base.spec_for(run)
-            outcome = measure(spec, _settings(spec), base.mode)
+            outcome = measure(spec, study_settings(spec), base.mode)
     except LtvffError as exc:
         row = empty_row(run, "failed", str(exc))
     except Exception as exc:  # a bug in a block: recorded in the row, the sweep goes on
