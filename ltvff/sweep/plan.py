@@ -3,6 +3,7 @@ runs each named by a stable key (so a restarted sweep knows what it has done).
 
     --grid blocks.ff.omega_s=1500,2000,2500     values are TOML values (strings may go bare)
     --grid blocks.ff.advance=0:1e-4:5           LO:HI:N evenly spaced, LO:HI:N:log log-spaced
+    --grid blocks.plant.n_modes=2:10:9          (integers when LO, HI and the steps are whole)
     --random blocks.plant.E=1.8e10:2.2e10       uniform in [LO, HI]; LO:HI:log log-uniform;
                                                 LO:HI:int integers in [LO, HI]
 
@@ -165,7 +166,11 @@ def parse_grid(text: str) -> GridAxis:
     spaced = _RANGE.match(raw)
     if spaced:
         low, high, n, log = float(spaced[1]), float(spaced[2]), int(spaced[3]), bool(spaced[4])
-        return GridAxis(key, tuple(_spaced(key, low, high, n, log)))
+        values = _spaced(key, low, high, n, log)
+        whole = all(re.fullmatch(r"[-+]?\d+", spaced[i]) for i in (1, 2))
+        if whole and not log and all(v.is_integer() for v in values):
+            return GridAxis(key, tuple(int(v) for v in values))  # 2:6:5 is 2, 3, 4, 5, 6
+        return GridAxis(key, tuple(values))
     try:
         values = tomllib.loads(f"v = [{raw}]")["v"]
     except tomllib.TOMLDecodeError:  # bare strings among them: each value on its own

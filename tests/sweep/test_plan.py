@@ -22,7 +22,12 @@ def test_grid_ranges_are_evenly_or_log_spaced() -> None:
     assert parse_grid("a.b=0:1e-4:5").values == tuple(np.linspace(0.0, 1e-4, 5))
     spaced = np.array(parse_grid("a.b=10:1000:3:log").values)
     np.testing.assert_allclose(spaced, [10.0, 100.0, 1000.0], rtol=1e-15)
-    assert parse_grid("a.b=2:2:1").values == (2.0,)
+    assert parse_grid("a.b=2:2:1").values == (2,)
+    whole = parse_grid("a.b=2:6:5").values
+    assert whole == (2, 3, 4, 5, 6) and all(type(v) is int for v in whole)  # stay integers
+    assert parse_grid("a.b=2:6:3").values == (2, 4, 6)
+    assert parse_grid("a.b=2:6:4").values == tuple(np.linspace(2.0, 6.0, 4))
+    assert all(type(v) is float for v in parse_grid("a.b=2.0:6:5").values)
 
 
 @pytest.mark.parametrize(
