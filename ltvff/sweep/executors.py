@@ -10,6 +10,7 @@ import logging
 import multiprocessing
 import os
 import signal
+import sys
 import threading
 import time
 from collections import deque
@@ -75,9 +76,9 @@ def _run_in_worker(run: PlannedRun) -> dict[str, Any]:
 
 
 def _context() -> multiprocessing.context.BaseContext:
-    """fork where there is one: workers start at once with the parent's compiled loops."""
-    methods = multiprocessing.get_all_start_methods()
-    return multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    """fork on Linux: workers start at once with the parent's compiled loops. Elsewhere spawn
+    (fork is unsafe on macOS, absent on Windows): workers load the loops from the disk cache."""
+    return multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
 
 
 class Processes:
