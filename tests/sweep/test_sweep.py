@@ -76,6 +76,23 @@ def test_rows_equal_the_same_runs_done_one_by_one(base_spec, tmp_path: Path) -> 
     assert len(set(metric)) == 4  # the swept values do change the runs
 
 
+def test_spawned_workers_as_on_macos_and_windows(base_spec, tmp_path, monkeypatch) -> None:
+    """Without fork each worker loads the loop from the disk cache once, then reuses it."""
+    import multiprocessing
+
+    from ltvff.sweep import executors
+
+    monkeypatch.setattr(executors, "_context", lambda: multiprocessing.get_context("spawn"))
+    plan = make_plan([parse_grid("blocks.ff.omega_s=1800,2200,2600,3000")])
+    result = run_sweep(base_spec, plan, tmp_path, Processes(2), report=quiet)
+    assert result.counts() == {"ok": 4}
+    loaded = [row["worker"] for row in result.rows if not row["loop_reused"]]
+    assert sorted(loaded) == sorted({row["worker"] for row in result.rows})  # once per worker
+    for row in result.rows:
+        expected = one_by_one(assignments(row, plan.keys))
+        assert {key: row[key] for key in METRIC_KEYS} == expected
+
+
 def test_each_structure_is_compiled_once_before_the_workers_start(base_spec, tmp_path) -> None:
     """n_modes changes the loop: both loops are built here, the forked workers reuse them."""
     plan = make_plan(
