@@ -6,7 +6,7 @@ from __future__ import annotations
 import copy
 from typing import Any
 
-from blocks import BuildError, LtvffError, Param, Spec, block_type
+from blocks import BuildError, Diagram, LtvffError, Param, Spec, block_type
 from blocks.spec import SIM_KEYS, set_dotted
 from ltvff.study import STUDY_KEYS
 
@@ -66,12 +66,17 @@ def numeric_key(spec: Spec, key: str) -> bool:
 
 
 def value_problem(spec: Spec, key: str, value: Any) -> str | None:
-    """Why `value` is refused for `key` by the block that declares it (kind, shape, bounds),
-    or None; cross-checks with other values are left to the run."""
-    data = copy.deepcopy(spec.data)
-    set_dotted(data, key, value)
+    """Why the block holding `key` (blocks.NAME.PARAM) refuses `value` (kind, shape, bounds),
+    or None; other keys and cross-checks with other values are left to the run. Only that
+    block is made: every grid value is tried before a sweep starts."""
+    parts = key.split(".")
+    table = spec.data.get("blocks", {}).get(parts[1]) if len(parts) == 3 else None
+    kind, declared = _declared(spec, key) if parts[0] == "blocks" else (None, None)
+    if not isinstance(table, dict) or declared is None:
+        return None
+    params = {k: v for k, v in table.items() if k != "type"} | {parts[2]: value}
     try:
-        Spec(data, spec.source, spec.extra_sections).diagram()
+        Diagram().add(parts[1], kind, **params)
     except LtvffError as exc:
-        return exc.message if exc.key == key else None
+        return exc.message if exc.key == f"{parts[1]}.{parts[2]}" else None
     return None
