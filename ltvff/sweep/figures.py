@@ -48,17 +48,16 @@ def _by_variant(result: SweepResult) -> dict[str | None, list[dict[str, Any]]]:
     return groups
 
 
-def _axis_positions(ax: Axes, values: Sequence[Any], key: str, which: str) -> np.ndarray:
-    """Numbers on the axis when the values are numbers (log when they span 100x), else ticks."""
+def _x_positions(ax: Axes, values: Sequence[Any], key: str) -> np.ndarray:
+    """Numbers on the x axis when the values are numbers (log when they span 100x), else
+    one tick per value."""
+    ax.set_xlabel(key)
     if _numeric(values):
-        spread = min(values) > 0 and max(values) >= 100 * min(values)
-        if spread:
-            getattr(ax, f"set_{which}scale")("log")
-        getattr(ax, f"set_{which}label")(key)
+        if min(values) > 0 and max(values) >= 100 * min(values):
+            ax.set_xscale("log")
         return np.asarray(values, dtype=float)
     positions = np.arange(len(values), dtype=float)
-    getattr(ax, f"set_{which}ticks")(positions, [str(v) for v in values])
-    getattr(ax, f"set_{which}label")(key)
+    ax.set_xticks(positions, [str(v) for v in values])
     return positions
 
 
@@ -69,7 +68,7 @@ def _line(result: SweepResult) -> Figure:
     axis, metric = plan.grid[0], plan.metric
     figure = Figure(figsize=(7, 4.2), layout="constrained")
     ax = figure.add_subplot()
-    x = _axis_positions(ax, axis.values, axis.key, "x")
+    x = _x_positions(ax, axis.values, axis.key)
     for variant, rows in _by_variant(result).items():
         values = [
             [r[metric] * NM for r in rows if r[axis.key] == v and r["status"] == "ok"]
