@@ -8,7 +8,7 @@ import json
 import math
 import time
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -16,15 +16,13 @@ from typing import Any
 import numpy as np
 
 from blocks import BuildError, Spec
-from ltvff.metrics import METRIC_KEYS
-from ltvff.study import variants
 
 from .executors import Executor, Processes
 from .keys import key_problem, numeric_key, value_problem
 from .plan import PlannedRun, RandomAxis, SweepPlan
 from .progress import SweepProgress
 from .store import SweepStore, spec_digest
-from .worker import TIMING_COLUMNS, SweepBase
+from .worker import OUTCOME_COLUMNS, SweepBase
 
 BEST = 5
 STUDY_NEEDED = (
@@ -68,33 +66,25 @@ def columns(plan: SweepPlan, saved: bool = False) -> list[str]:
     """The table's columns: identity, swept values, outcome, metrics, timing (and the file of
     each run's results when they are saved)."""
     head = ["run", "key"] + (["variant"] if plan.variants else [])
-    tail = ["status", "error", "warnings", *METRIC_KEYS, "samples", *TIMING_COLUMNS]
-    tail += ["loop_reused", "worker"]
-    return head + list(plan.keys) + tail + (["results"] if saved else [])
+    return head + list(plan.keys) + list(OUTCOME_COLUMNS) + (["results"] if saved else [])
 
 
-def _bases(spec: Spec, plan: SweepPlan) -> dict[str | None, Spec]:
+def _bases(base: SweepBase, plan: SweepPlan) -> dict[str | None, Spec]:
     """The spec of each variant the plan runs (the spec itself when none)."""
-    if not plan.variants:
-        return {None: spec}
-    declared = variants(spec)
-    for name in plan.variants:
-        if name not in declared:
-            raise BuildError(f"no variant {name!r}; declared: {', '.join(declared)}", "--variant")
-    return {name: declared[name] for name in plan.variants}
+    return {name: base.variant(name) for name in plan.variants or (None,)}
 
 
-def check_plan(spec: Spec, plan: SweepPlan) -> None:
+def check_plan(bases: Mapping[str | None, Spec], plan: SweepPlan) -> None:
     """Every swept key settable, and every grid value and random bound accepted by its block,
     in at least one of the swept specs; [study] present. Refused before anything runs."""
-    if "study" not in spec.data:
+    if any("study" not in spec.data for spec in bases.values()):
         raise BuildError(STUDY_NEEDED, "study")
-    bases = _bases(spec, plan)
+    settable: dict[str, list[Spec]] = {}
     for key in plan.keys:
-        problems = [key_problem(base, key) for base in bases.values()]
-        if all(problems):
-            raise BuildError(str(problems[0]), key)
-    settable = {k: [b for b in bases.values() if key_problem(b, k) is None] for k in plan.keys}
+        problems = {name: key_problem(spec, key) for name, spec in bases.items()}
+        settable[key] = [bases[name] for name, problem in problems.items() if problem is None]
+        if not settable[key]:
+            raise BuildError(str(next(iter(problems.values()))), key)
     tried = [(a.key, v) for a in plan.grid for v in a.values]
     tried += [(a.key, _bound(a, v)) for a in plan.random for v in (a.low, a.high)]
     for key, value in tried:
@@ -107,11 +97,15 @@ def _bound(axis: RandomAxis, value: float) -> float | int:
     return int(value) if axis.integer else value
 
 
-def _warm(base: SweepBase, plan: SweepPlan, runs: Sequence[PlannedRun]) -> None:
+def _warm(
+    base: SweepBase,
+    bases: Mapping[str | None, Spec],
+    plan: SweepPlan,
+    runs: Sequence[PlannedRun],
+) -> None:
     """Build here one run of each variant and each combination of structural values (block
     types, integers, choices), so that every loop is compiled once, before the workers start
     (local workers are forked from this process; Dask workers find it in the disk cache)."""
-    bases = _bases(base.spec, plan)
     structural = {
         variant: [key for key in plan.keys if not numeric_key(spec, key)]
         for variant, spec in bases.items()
@@ -139,10 +133,11 @@ def run_sweep(
     save_results: each run's results.npz in out/results/KEY.npz (a remote Dask cluster must
     see the same folder)."""
     started = time.perf_counter()
-    check_plan(spec, plan)
-    executor = executor or Processes()
     saved = Path(out).resolve() / RESULTS_FOLDER if save_results else None
     base = SweepBase(spec, mode, saved)
+    bases = _bases(base, plan)
+    check_plan(bases, plan)
+    executor = executor or Processes()
     store = SweepStore(Path(out), columns(plan, save_results))
     finished = store.open(
         {
@@ -159,7 +154,7 @@ def run_sweep(
     resumed = len(plan.runs) - len(todo)
     if resumed:
         report(f"{resumed} of {len(plan.runs)} runs already finished in {out}: skipped")
-    _warm(base, plan, todo)
+    _warm(base, bases, plan, todo)
     meter = SweepProgress(len(todo), enabled=progress)
     try:
         if todo:

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from blocks import LtvffError, Spec
+from blocks import BuildError, LtvffError, Spec
 from blocks.spec import set_dotted
 from ltvff.jobs import measure
 from ltvff.metrics import METRIC_KEYS
@@ -33,12 +33,20 @@ class SweepBase:
     save_to: Path | None = None  # a folder for each run's results.npz, when wanted
     _variants: dict[str | None, Spec] = field(default_factory=dict, repr=False)
 
+    def variant(self, name: str | None) -> Spec:
+        """The spec of variant `name` (None: the spec itself); every variant is resolved at
+        the first request, once per process."""
+        if name not in self._variants:
+            declared = variants(self.spec) if name is not None else {}
+            self._variants.update({None: self.spec, **declared})
+        if name not in self._variants:
+            known = ", ".join(v for v in self._variants if v is not None)
+            raise BuildError(f"no variant {name!r}; declared: {known}", "--variant")
+        return self._variants[name]
+
     def spec_for(self, run: PlannedRun) -> Spec:
         """The run's spec: its variant (or the base) with the run's values set."""
-        if run.variant not in self._variants:
-            chosen = self.spec if run.variant is None else variants(self.spec)[run.variant]
-            self._variants[run.variant] = chosen
-        base = self._variants[run.variant]
+        base = self.variant(run.variant)
         data = copy.deepcopy(base.data)
         for key, value in run.values.items():
             set_dotted(data, key, value)
@@ -57,14 +65,9 @@ def worker_name() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
 
-def empty_row(run: PlannedRun, status: str, error: str) -> dict[str, Any]:
-    """A row without measurements; status: ok, failed (build or bug), diverged (numerical
-    stop) or lost (its worker died)."""
+def _outcome(status: str, error: str) -> dict[str, Any]:
+    """What a row holds beside the run's identity and values, before it is measured."""
     return {
-        "run": run.index,
-        "key": run.key,
-        "variant": run.variant,
-        **run.values,
         "status": status,
         "error": error,
         "warnings": "",
@@ -74,6 +77,16 @@ def empty_row(run: PlannedRun, status: str, error: str) -> dict[str, Any]:
         "loop_reused": None,
         "worker": worker_name(),
     }
+
+
+OUTCOME_COLUMNS = tuple(_outcome("", ""))
+
+
+def empty_row(run: PlannedRun, status: str, error: str) -> dict[str, Any]:
+    """A row without measurements; status: ok, failed (build or bug), diverged (numerical
+    stop) or lost (its worker died)."""
+    identity = {"run": run.index, "key": run.key, "variant": run.variant}
+    return {**identity, **run.values, **_outcome(status, error)}
 
 
 def run_one(base: SweepBase, run: PlannedRun) -> dict[str, Any]:
