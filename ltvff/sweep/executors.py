@@ -119,7 +119,7 @@ class Processes:
         in_flight: dict[Future[dict[str, Any]], tuple[PlannedRun, bool]] = {}
         broken = False
         while in_flight or (not broken and (pending or suspects)):
-            while not broken and not in_flight and suspects:
+            if not broken and not in_flight and suspects:  # a suspect runs on its own
                 broken = not self._submit(pool, suspects, in_flight, alone=True)
             while not broken and not suspects and pending and len(in_flight) < 2 * self.workers:
                 broken = not self._submit(pool, pending, in_flight, alone=False)

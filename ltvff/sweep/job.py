@@ -165,9 +165,7 @@ def run_sweep(
         meter.finish()
         store.close()
     rows = store.sorted_rows()
-    files = [store.out / name for name in ("sweep.json", "runs.jsonl", "runs.csv")]
-    if (store.out / "runs.parquet").exists():
-        files.append(store.out / "runs.parquet")
+    files = store.files()
     result = SweepResult(
         plan, rows, store.out, files, resumed, time.perf_counter() - started, executor.workers
     )

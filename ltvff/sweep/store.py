@@ -146,6 +146,11 @@ class SweepStore:
             pq.write_table(pa.table(arrays), tmp)
         return self.out / PARQUET
 
+    def files(self) -> list[Path]:
+        """The sweep's files that exist, in the order they are described."""
+        names = (MANIFEST, JOURNAL, CSV, PARQUET)
+        return [self.out / name for name in names if (self.out / name).exists()]
+
     def close(self) -> None:
         """Write the tables a last time and close the journal."""
         if self._journal is not None:
