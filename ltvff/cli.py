@@ -30,6 +30,11 @@ def _output_folder(path: str | Path) -> Path:
     return folder
 
 
+def _mode(args: argparse.Namespace) -> str:
+    """The engine mode --python asks for."""
+    return "python" if args.python else "compiled"
+
+
 def command_run(args: argparse.Namespace) -> int:
     """Run one diagram: results.npz, metrics.json, recording.rrd and figures in the folder."""
     from ltvff.jobs import run_job
@@ -40,7 +45,7 @@ def command_run(args: argparse.Namespace) -> int:
         outcome = run_job(
             spec,
             out,
-            mode="python" if args.python else "compiled",
+            mode=_mode(args),
             rerun=not args.no_rerun,
             spawn=args.spawn,
             connect=args.connect,
@@ -72,7 +77,7 @@ def command_compare(args: argparse.Namespace) -> int:
 
     spec = load_scenario(args.spec, args.set)
     out = _output_folder(args.out or Path("out") / spec.name)
-    compare_job(spec, out, mode="python" if args.python else "compiled")
+    compare_job(spec, out, mode=_mode(args))
     print(f"wrote {out / 'comparison.json'}, {out / 'comparison.md'} and figures in {out}")
     return EXIT_OK
 
@@ -120,7 +125,7 @@ def command_sweep(args: argparse.Namespace) -> int:
             plan,
             out,
             _executor(args),
-            mode="python" if args.python else "compiled",
+            mode=_mode(args),
             save_results=args.save_results,
         )
     except KeyboardInterrupt:

@@ -35,10 +35,16 @@ def _numeric(values: Sequence[Any]) -> bool:
     return all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
 
 
+def _finished(rows: list[dict[str, Any]], metric: str) -> list[float]:
+    """The metric [nm] of the finished rows among `rows`."""
+    return [row[metric] * NM for row in rows if row["status"] == "ok"]
+
+
 def _metric(rows: list[dict[str, Any]], metric: str) -> float:
-    """The metric of the one finished row among `rows`, NaN when it failed."""
-    ok = [row[metric] for row in rows if row["status"] == "ok"]
-    return ok[0] * NM if ok else math.nan
+    """The median metric [nm] of the finished rows among `rows` (one, without random draws),
+    NaN when none finished."""
+    values = _finished(rows, metric)
+    return float(np.median(values)) if values else math.nan
 
 
 def _by_variant(result: SweepResult) -> dict[str | None, list[dict[str, Any]]]:
@@ -70,13 +76,10 @@ def _line(result: SweepResult) -> Figure:
     ax = figure.add_subplot()
     x = _x_positions(ax, axis.values, axis.key)
     for variant, rows in _by_variant(result).items():
-        values = [
-            [r[metric] * NM for r in rows if r[axis.key] == v and r["status"] == "ok"]
-            for v in axis.values
-        ]
-        median = [float(np.median(v)) if v else math.nan for v in values]
-        (line,) = ax.plot(x, median, "o-", label=variant or metric)
+        at = [[r for r in rows if r[axis.key] == v] for v in axis.values]
+        (line,) = ax.plot(x, [_metric(r, metric) for r in at], "o-", label=variant or metric)
         if plan.random:
+            values = [_finished(r, metric) for r in at]
             low = [min(v) if v else math.nan for v in values]
             high = [max(v) if v else math.nan for v in values]
             ax.fill_between(x, low, high, color=line.get_color(), alpha=0.2, lw=0)
