@@ -121,7 +121,14 @@ def _start(out: Path) -> subprocess.Popen[str]:
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        preexec_fn=_default_interrupt,
     )
+
+
+def _default_interrupt() -> None:
+    """Ctrl-C as a terminal gives it, in the child: a test run in the background (nohup, `&`)
+    starts with SIGINT ignored, which the child would inherit and keep."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _wait_for_rows(out: Path, process: subprocess.Popen[str], n: int) -> None:
