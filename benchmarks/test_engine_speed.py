@@ -1,5 +1,6 @@
 """Engine speed: the representative loop (benchmarks/representative.py) in the engine, by hand
-and in python-control; cold start and cold compile in fresh subprocesses.
+and in python-control; cold start and cold compile in fresh subprocesses; the cost of checking
+every signal and state for NaN/Inf at every sample.
 
     pytest benchmarks            # ~40 s; the numbers go to benchmarks/results/engine_speed.json
 
@@ -9,6 +10,7 @@ medians are recorded beside them.
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import platform
@@ -22,6 +24,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from benchmarks.paper_loop import paper_system
 from benchmarks.representative import (
     LOGGED,
     RepresentativeDesign,
@@ -38,6 +41,7 @@ from benchmarks.representative import (
     zoh,
 )
 from blocks import System
+from blocks.codegen import generate_source, load_loop
 from blocks.files import write_text_atomic
 from blocks.system import versions
 
@@ -49,6 +53,9 @@ COLD_ROUNDS = 3
 COLD_START_TARGET_S = 1.5
 COMPILED_S = 3.0  # compile_s above this: compiled (~7 s here); below: loaded from disk (~0.4 s)
 CONTROL_SAMPLES = 10_000  # python-control takes ~0.7 ms a sample: extrapolate per sample
+CHECK_SAMPLES = {"paper": 8192, "representative": 40_960}  # ~10 ms a run: many short rounds,
+CHECK_ROUNDS = 60  # so that the fastest of each is one that no other process disturbed
+CHECK_TARGET = 1.05  # the per-sample NaN/Inf check: under 5% of the loop
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = Path(__file__).with_name("results") / "engine_speed.json"
 
@@ -325,3 +332,63 @@ def test_python_control_loop(
         record(python_control_to_engine=speedup)
         rows.append(("engine speed-up", f"{speedup:12.0f} x"))
     show(capsys, "python-control, same closed loop", rows)
+
+
+# --- the per-sample NaN/Inf check ----------------------------------------------------------------
+
+
+def unchecked(system: System) -> System:
+    """A copy of `system` whose loop checks the values at the end of each chunk only (what the
+    engine did before it checked every sample), compiled."""
+    logged = [(system.signals[name].start, system.signals[name].stop) for name in system.logged]
+    source = generate_source(
+        system._layouts,
+        system._calls,
+        system._n_sig,
+        system._x0.shape[0],
+        logged,
+        check_every_sample=False,
+    )
+    baseline = copy.copy(system)
+    baseline._run_chunk = load_loop(source, system._layouts, python=False)[0]
+    baseline.run(samples=1, progress=False)  # compile (or load) outside the timing
+    return baseline
+
+
+@pytest.mark.parametrize("loop", ["paper", "representative"])
+def test_nonfinite_check_at_every_sample_costs_under_5_percent(
+    loop: str, design: RepresentativeDesign, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The engine's loop (every signal and state checked at every sample) against the same
+    loop checked at chunk ends only, in alternating rounds: ratio of the fastest loop times
+    (run_s) under CHECK_TARGET, the medians recorded beside."""
+    checked = paper_system() if loop == "paper" else build_system(design)
+    baseline, samples = unchecked(checked), CHECK_SAMPLES[loop]
+    loop_s: dict[str, list[float]] = {"checked": [], "chunk_end": []}
+    for _ in range(CHECK_ROUNDS):
+        for name, system in (("checked", checked), ("chunk_end", baseline)):
+            run = system.run(samples=samples, progress=False)
+            loop_s[name].append(run.metadata["timing"]["run_s"])
+    ns = {
+        name: {"min": min(times) / samples * 1e9, "median": np.median(times) / samples * 1e9}
+        for name, times in loop_s.items()
+    }
+    ratio = {key: ns["checked"][key] / ns["chunk_end"][key] for key in ("min", "median")}
+    record(
+        **{
+            f"nonfinite_check_{loop}": {
+                "ns_per_sample": ns,
+                "checked_to_chunk_end": ratio,
+                "target": CHECK_TARGET,
+                "samples": samples,
+                "rounds": CHECK_ROUNDS,
+            }
+        }
+    )
+    show(
+        capsys,
+        f"{loop} loop, NaN/Inf check at every sample, ns per sample (fastest / median)",
+        [(name, f"{timing['min']:7.1f} / {timing['median']:7.1f}") for name, timing in ns.items()]
+        + [("ratio", f"{ratio['min']:7.3f} / {ratio['median']:7.3f}  (target {CHECK_TARGET})")],
+    )
+    assert ratio["min"] < CHECK_TARGET, ns

@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import inspect
 import keyword
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -22,7 +23,7 @@ import numba
 import numpy as np
 
 from .errors import BuildError
-from .params import Param, kernel_array, to_plain
+from .params import Param, integral, kernel_array, to_plain
 
 if TYPE_CHECKING:
     from .schedule import Wiring
@@ -75,7 +76,8 @@ class Block:
             else:
                 resolved[name] = param.validate(param.default)
         self.parameters: Mapping[str, Any] = MappingProxyType(resolved)
-        self.check()
+        with refused_as_build_error("its parameters"):
+            self.check()
         _check_port_names(self.type_name, self.input_widths())
         _check_port_names(self.type_name, self.output_widths())
 
@@ -175,16 +177,37 @@ def kernel(function: Callable[..., None]) -> staticmethod:
     return staticmethod(numba.njit(error_model="numpy")(function))
 
 
+# What numerical code raises on a value outside its domain (a zero divisor, a singular matrix).
+NUMERICAL_FAILURES = (ArithmeticError, ValueError, np.linalg.LinAlgError)
+
+
+@contextmanager
+def refused_as_build_error(what: str) -> Iterator[None]:
+    """Numerical failures of a block's own code while it checks or prepares `what` become a
+    BuildError naming the block (a value it does not bound), not a traceback."""
+    try:
+        yield
+    except BuildError:
+        raise
+    except NUMERICAL_FAILURES as exc:
+        raise BuildError(
+            f"{what} cannot be prepared with these values ({type(exc).__name__}: {exc}); "
+            "one of them is outside the range the block can use"
+        ) from None
+
+
+MAX_RATE = 2**31  # the loop tests `k % rate` on int64 sample counters: far inside them
+
+
 def _check_rate(rate: Any) -> int:
-    if isinstance(rate, bool) or not isinstance(rate, int | np.integer | float):
+    """The rate as an int from 1 to MAX_RATE, or a BuildError naming `rate`."""
+    number = integral(rate)
+    if number is None or not 1 <= number <= MAX_RATE:
         raise BuildError(
-            f"rate must be a positive integer (a multiple of Ts), got {rate!r}", "rate"
+            f"rate must be a positive integer (a multiple of Ts) of at most 2^31, got {rate!r}",
+            "rate",
         )
-    if not float(rate).is_integer() or rate < 1:
-        raise BuildError(
-            f"rate must be a positive integer (a multiple of Ts), got {rate!r}", "rate"
-        )
-    return int(rate)
+    return number
 
 
 def _same(a: Any, b: Any) -> bool:

@@ -3,24 +3,31 @@
 The generated module defines `run_chunk(k0, n, Ts, sig, state, params, log, strict)`:
 for each sample k = k0 .. k0+n-1 at t = k Ts it runs the output kernels in schedule order,
 writes the logged columns, then runs the update kernels. Blocks at rate r run only where
-k % r == 0 and hold their outputs in between. NaN/Inf checks cost time, so the loop makes
-them once, at the end of the chunk, on the signals, the states and the logged columns
-((3, n): one is non-finite): whatever a NaN touched on the way is there, since a state
-keeps it. Only when `strict` does it check every sample, to name where it began:
+k % r == 0 and hold their outputs in between. Every signal after the outputs of each sample
+and every state after its updates is added, times 0, into an accumulator (`seen_sig`,
+`seen_state`: 0 while all is finite, NaN from the first NaN or Inf on, a few vectorized
+additions a sample); one test of them at the end of the chunk gives (3, n): some value was
+non-finite at some sample, even one that no block read, no log kept and the next sample
+overwrote. Only when `strict` does the loop test every sample, to name where it began:
 (1, i) an output at sample k0+i, (2, i) a state updated at sample k0+i. (0, n): all finite.
 
-Source files live in the cache directory named by a digest of the source and of every kernel
-it calls; numba caches the compiled loop beside them (`cache=True`), so a second process
-loads it without compiling and an edited kernel gives a new file.
+Source files live in the cache directory named by a digest of the source and of everything
+its kernels reach; numba caches the compiled loop in `__pycache__` beside them, so a second
+process loads it without compiling and an edited kernel gives a new file. The folder must be
+the user's alone (numba's files are pickles: loading one runs code); a damaged file costs a
+warning and a compile, an unwritable folder a warning and a run without the disk cache.
 """
 
 from __future__ import annotations
 
+import contextlib
+import glob
 import hashlib
-import importlib.util
+import linecache
 import os
 import sys
 import threading
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +35,10 @@ from types import ModuleType
 from typing import Any
 
 import numba
+import numpy as np
+from numba.core.caching import CompileResultCacheImpl, FunctionCache, InTreeCacheLocator
 
+from .errors import LtvffError
 from .files import write_text_atomic
 from .fingerprint import fingerprint, importable
 from .kernels import nonfinite
@@ -57,6 +67,67 @@ def cache_dir() -> Path:
         os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "ltvff"
     )
     return Path(root)
+
+
+Loop = Callable[..., tuple[int, int]]
+
+
+class CacheWarning(UserWarning):
+    """The disk cache could not be used as found: ltvff repaired it, or compiled without it."""
+
+
+_WARNED: set[str] = set()
+_UNCACHED = "running without the disk cache (each new process compiles again)"
+
+
+def _warn_once(message: str) -> None:
+    """Warn 'ltvff cache: message' once per process, however many diagrams meet the cause."""
+    if message not in _WARNED:
+        _WARNED.add(message)
+        warnings.warn(f"ltvff cache: {message}", CacheWarning, stacklevel=2)
+
+
+def _reason(exc: BaseException) -> str:
+    """An exception in a few words: an OSError's strerror, else its type and message."""
+    return getattr(exc, "strerror", None) or f"{type(exc).__name__}: {exc}"
+
+
+def _check_private(folder: Path) -> None:
+    """Refuse a folder another user can write to: numba's cache files are pickles, and loading
+    one runs whatever code it holds."""
+    info = folder.stat()
+    fix = f"point {CACHE_ENV} at a folder of your own"
+    if info.st_uid != os.getuid():
+        problem = f"belongs to another user (uid {info.st_uid}), whose files would run as code"
+    elif info.st_mode & 0o022:
+        problem = f"is writable by others (mode {info.st_mode & 0o777:o}), who could plant code"
+        fix = f"chmod go-w {folder}, or {fix}"
+    else:
+        return
+    raise LtvffError(f"the cache folder {folder} {problem}: {fix}", CACHE_ENV)
+
+
+def _usable_folder(folder: Path) -> bool:
+    """Create `folder` owner-only if missing and check it is the user's alone; False (after a
+    warning) when it cannot be created or written to."""
+    try:
+        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    except OSError as exc:
+        _warn_once(f"cannot create {folder} ({_reason(exc)}): {_UNCACHED}")
+        return False
+    _check_private(folder)
+    if not os.access(folder, os.W_OK | os.X_OK):
+        _warn_once(f"cannot write to {folder}: {_UNCACHED}")
+        return False
+    return True
+
+
+def _cache_folder() -> Path | None:
+    """The checked cache folder (numba's files go in its __pycache__), None to go uncached."""
+    folder = cache_dir()
+    if _usable_folder(folder) and _usable_folder(folder / "__pycache__"):
+        return folder
+    return None
 
 
 def _tuple_of(items: Sequence[str]) -> str:
@@ -88,12 +159,15 @@ def generate_source(
     n_sig: int,
     n_state: int,
     logged: Sequence[tuple[int, int]],
+    check_every_sample: bool = True,
 ) -> str:
     """Python source of the fused loop for blocks `layouts`, outputs called in order `calls`,
-    logging the signal slices `logged` (start, stop) side by side."""
+    logging the signal slices `logged` (start, stop) side by side. check_every_sample=False
+    checks only the values at the end of each chunk: the baseline of its cost's benchmark."""
     head = [
         '"""Generated by ltvff.blocks.codegen: one loop over time for one diagram."""',
-        "from blocks.kernels import nonfinite",
+        "import numpy as np",
+        "from blocks.kernels import accumulate_nonfinite, nonfinite",
         "from blocks.records import record_type",
         "",
     ]
@@ -123,16 +197,20 @@ def generate_source(
             return [f"        {statement}"]
         return [f"        if k % {rate} == 0:", f"            {statement}"]
 
+    seen = "seen_" if check_every_sample else ""  # every value so far, or the last ones
     body = [
         "",
         "def run_chunk(k0, n, Ts, sig, state, params, log, strict):",
         *bind,
+        f"    seen_sig, seen_state = np.zeros({n_sig}), np.zeros({n_state})",
         "    for i in range(n):",
         "        k = k0 + i",
         "        t = k * Ts",
     ]
     for i in calls:
         body += guarded(i, f"out{i}(t, p{i}, x{i}, u{i}, y{i})")
+    if check_every_sample:
+        body.append(f"        accumulate_nonfinite(seen_sig, sig, {n_sig})")
     # The in-loop checks, never true unless strict, also keep LLVM from transforming the loop
     # into slower code (measured: 167 vs 210 ns/sample on the representative loop).
     body += [f"        if strict and nonfinite(sig, {n_sig}):", "            return 1, i"]
@@ -140,11 +218,12 @@ def generate_source(
     for i, block in enumerate(layouts):
         if block.update_kernel is not None:
             body += guarded(i, f"upd{i}(t, p{i}, x{i}, u{i})")
+    if check_every_sample:
+        body.append(f"        accumulate_nonfinite(seen_state, state, {n_state})")
     body += [
         f"        if strict and nonfinite(state, {n_state}):",
         "            return 2, i",
-        f"    if nonfinite(sig, {n_sig}) or nonfinite(state, {n_state}) or nonfinite(log.ravel(), "
-        f"n * {sum(b - a for a, b in logged)}):",
+        f"    if nonfinite({seen}sig, {n_sig}) or nonfinite({seen}state, {n_state}):",
         "        return 3, n",
         "    return 0, n",
         "",
@@ -157,18 +236,28 @@ def _kernels(layouts: Sequence[BlockLayout]) -> list[Callable[..., None]]:
 
 
 def loop_digest(source: str, layouts: Sequence[BlockLayout]) -> str:
-    """Cache key: the loop source, every kernel it calls, and the numba and Python versions."""
+    """Cache key: the loop source, every kernel it calls, and the numba, numpy and Python
+    versions (numba compiles its own numpy, so the kernels' digest does not walk numpy)."""
     engine = fingerprint(generate_source, nonfinite)  # how this module turns kernels into a loop
     kernels = fingerprint(*_kernels(layouts))
-    key = "\n".join([source, engine, kernels, numba.__version__, sys.version])
+    key = "\n".join([source, engine, kernels, numba.__version__, np.__version__, sys.version])
     return hashlib.sha256(key.encode()).hexdigest()[:24]
 
 
-def _write_once(path: Path, text: str) -> None:
-    """Write `text` atomically unless it is there already (the mtime keys numba's cache)."""
-    if path.exists() and path.read_text() == text:
-        return
-    write_text_atomic(path, text)
+def _write_once(path: Path, text: str) -> bool:
+    """Write `text` atomically unless it is there already; False (after a warning) when it
+    cannot be written. A file there with other bytes is damaged (its name is a digest of its
+    text): it is replaced."""
+    try:
+        if path.exists():
+            if path.read_bytes() == text.encode():
+                return True
+            _warn_once(f"{path} was damaged: written again")
+        write_text_atomic(path, text)
+    except OSError as exc:
+        _warn_once(f"cannot write {path} ({_reason(exc)}): {_UNCACHED}")
+        return False
+    return True
 
 
 def _kernel_globals(layouts: Sequence[BlockLayout], python: bool) -> dict[str, Any]:
@@ -183,17 +272,88 @@ def _kernel_globals(layouts: Sequence[BlockLayout], python: bool) -> dict[str, A
     return found
 
 
-def _import_file(path: Path, name: str, injected: dict[str, Any]) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(name, path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
+def _import_source(source: str, name: str, filename: str, injected: dict[str, Any]) -> ModuleType:
+    """Run `source` as module `name` from memory (no bytecode file to read, trust or repair),
+    its lines shown in tracebacks as those of `filename`."""
+    module = ModuleType(name)
     module.__dict__.update(injected)
-    sys.modules[name] = module  # numba's cache re-imports the module of a cached function
-    spec.loader.exec_module(module)
+    linecache.cache[filename] = (len(source), None, source.splitlines(keepends=True), filename)
+    exec(compile(source, filename, "exec"), module.__dict__)
+    sys.modules[name] = module  # numba's cache looks up the module of a cached function
     return module
 
 
-Loop = Callable[..., tuple[int, int]]
+class _LoopCacheImpl(CompileResultCacheImpl):
+    """numba's cache files for a loop: in the __pycache__ beside its source only, never in
+    NUMBA_CACHE_DIR or numba's user-wide fallback, folders ltvff does not check."""
+
+    _locator_classes = [InTreeCacheLocator]
+
+
+class _LoopCache(FunctionCache):
+    """numba's disk cache of one loop, where a file that cannot be read or written costs a
+    warning and a compile, never an exception: a damaged file is removed for the next process."""
+
+    _impl_class = _LoopCacheImpl
+
+    def load_overload(self, sig: Any, target_context: Any) -> Any:
+        try:
+            return super().load_overload(sig, target_context)
+        except Exception as exc:  # unpickling or rebuilding damaged bytes can raise anything
+            _warn_once(f"damaged numba cache {self._base()}.* ({_reason(exc)}): compiling again")
+            self._discard()
+            return None
+
+    def save_overload(self, sig: Any, data: Any) -> None:
+        try:
+            super().save_overload(sig, data)
+        except Exception as exc:  # the compiled loop is good: only the next process pays
+            _warn_once(f"cannot write {self._base()}.* ({_reason(exc)}): {_UNCACHED}")
+
+    def _base(self) -> Path:
+        """This loop's cache files, less their ending: '.nbi' (index) or '.N.nbc' (data)."""
+        return Path(self.cache_path) / self._impl.filename_base
+
+    def _discard(self) -> None:
+        """Remove this loop's index and data files."""
+        base = self._base()
+        for path in [Path(f"{base}.nbi"), *base.parent.glob(f"{glob.escape(base.name)}.*.nbc")]:
+            with contextlib.suppress(OSError):  # then saving fails too, with its own warning
+                path.unlink(missing_ok=True)
+
+
+def _python_loop(source: str, layouts: Sequence[BlockLayout], digest: str) -> Loop:
+    """The loop in plain Python, from memory: `ltvff check` never touches the cache."""
+    name = f"ltvff_loop_{digest}_py"
+    return _import_source(source, name, f"<{name}>", _kernel_globals(layouts, True)).run_chunk
+
+
+def _compiled_loop(source: str, layouts: Sequence[BlockLayout], digest: str) -> Loop:
+    """The njit loop, with numba's disk cache when the cache folder takes it and every kernel
+    can be imported again by the process that loads it."""
+    name = f"ltvff_loop_{digest}"
+    folder = _cache_folder() if importable(*_kernels(layouts)) else None
+    path = None if folder is None else folder / f"{name}.py"
+    cached = path is not None and _write_once(path, source)
+    filename = str(path) if cached else f"<{name}>"
+    module = _import_source(source, name, filename, _kernel_globals(layouts, False))
+    loop = numba.njit(error_model="numpy")(module.run_chunk)
+    return _with_disk_cache(loop) if cached else loop
+
+
+def _with_disk_cache(loop: Any) -> Any:
+    """The njit loop with the guarded disk cache (what loop.enable_caching() sets, but
+    guarded), unless numba finds its __pycache__ unwritable."""
+    try:
+        loop._cache = _LoopCache(loop.py_func)
+    except (OSError, RuntimeError) as exc:  # RuntimeError: numba found no cache locator
+        _warn_once(
+            f"no place for numba's cache of {loop.py_func.__code__.co_filename} "
+            f"({_reason(exc)}): {_UNCACHED}"
+        )
+    return loop
+
+
 _LOADED: dict[tuple[str, bool], Loop] = {}
 _LOCK = threading.Lock()
 
@@ -206,15 +366,6 @@ def load_loop(source: str, layouts: Sequence[BlockLayout], python: bool) -> tupl
     with _LOCK:
         reused = (digest, python) in _LOADED
         if not reused:
-            name = f"ltvff_loop_{digest}"
-            path = cache_dir() / f"{name}.py"
-            _write_once(path, source)
-            module = _import_file(
-                path, name + ("_py" if python else ""), _kernel_globals(layouts, python)
-            )
-            function = module.run_chunk
-            if not python:
-                disk = importable(*_kernels(layouts))
-                function = numba.njit(cache=disk, error_model="numpy")(function)
-            _LOADED[(digest, python)] = function
+            load = _python_loop if python else _compiled_loop
+            _LOADED[(digest, python)] = load(source, layouts, digest)
         return _LOADED[(digest, python)], digest, reused

@@ -3,6 +3,14 @@
 from __future__ import annotations
 
 
+def printable(text: str) -> str:
+    """`text` on one line: newlines and other control characters (from a user's keys and
+    values) written as escapes, so an error is one line and cannot drive the terminal."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 class LtvffError(Exception):
     """Any error ltvff reports to a user: bad spec, bad diagram, or a run gone numerically wrong.
 
@@ -12,7 +20,7 @@ class LtvffError(Exception):
     def __init__(self, message: str, key: str | None = None) -> None:
         self.key = key
         self.message = message
-        super().__init__(f"{key}: {message}" if key else message)
+        super().__init__(f"{printable(key)}: {printable(message)}" if key else printable(message))
 
     def at(self, prefix: str) -> LtvffError:
         """The same error with its key placed under `prefix` (e.g. a spec table or subsystem)."""

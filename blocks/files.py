@@ -17,9 +17,13 @@ os.umask(_UMASK)
 
 
 def temporary_beside(path: Path, suffix: str = "") -> Path:
-    """A new empty file in the target's folder (created if needed), hidden by its name."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    """A new empty file in the target's folder (created if needed), hidden by its name; an
+    OSError names the target."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    except OSError as exc:
+        raise _naming(exc, path) from exc
     os.close(fd)
     return Path(tmp)
 
@@ -33,14 +37,22 @@ def publish(tmp: Path, path: Path) -> Path:
 
 @contextmanager
 def atomic_write(path: str | os.PathLike[str], suffix: str = "") -> Iterator[Path]:
-    """Yield a temporary path to write; on success it replaces `path`, on error it is removed."""
+    """Yield a temporary path to write; on success it replaces `path`, on error it is removed.
+    An OSError on the way (a full disk) names `path`, not the temporary."""
     target = Path(path)
     tmp = temporary_beside(target, suffix)
     try:
         yield tmp
         publish(tmp, target)
+    except OSError as exc:
+        raise _naming(exc, target) from exc
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def _naming(exc: OSError, path: Path) -> OSError:
+    """The same error (errno, message) about `path`: writers such as zipfile give none."""
+    return OSError(exc.errno, exc.strerror or str(exc), str(path))
 
 
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:

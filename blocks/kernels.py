@@ -35,6 +35,22 @@ def _assign(dst, value):
     return copy
 
 
+def accumulate_nonfinite(guard: np.ndarray, values: np.ndarray, n: int) -> None:
+    """guard[:n] += values[:n] * 0: guard stays 0 while every value it has seen is finite and
+    turns NaN at the first NaN or Inf, so one check at the end covers every sample."""
+    with np.errstate(invalid="ignore"):  # Inf * 0 is the NaN wanted, not a warning
+        guard[:n] += values[:n] * 0.0
+
+
+@overload(accumulate_nonfinite, inline="always")
+def _accumulate_nonfinite(guard, values, n):
+    def accumulate(guard, values, n):  # independent elements: LLVM vectorizes the loop
+        for j in range(n):
+            guard[j] += values[j] * 0.0
+
+    return accumulate
+
+
 @numba.njit
 def nonfinite(values: np.ndarray, n: int) -> bool:
     """Whether values[:n] holds a NaN or an Inf: four independent sums of v * 0 (0 or NaN),

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import importlib
 import keyword
+import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba.core.registry import CPUDispatcher
 
 from .errors import BuildError
 
@@ -21,6 +24,10 @@ class _Required:
 
 
 REQUIRED: Any = _Required()
+
+INTEGER_LIMIT = 2**53  # integer parameters: exact as floats, inside the kernels' int64
+_NAME = r"[^\W\d]\w*"  # a Python identifier
+OBJECT_PATH = re.compile(rf"{_NAME}(\.{_NAME})*:{_NAME}(\.{_NAME})*")
 
 KINDS = ("number", "integer", "choice", "function", "object", "bool", "text")
 
@@ -71,20 +78,19 @@ class Param:
         if self.kind == "choice":
             what += " (" + " | ".join(self.choices) + ")"
         if self.minimum is not None:
-            what += f" >= {self.minimum:g}"
+            what += f" >= {self.bound(self.minimum)}"
         if self.maximum is not None:
-            what += f" <= {self.maximum:g}"
+            what += f" <= {self.bound(self.maximum)}"
         default = "required" if self.required else f"default {to_plain(self.default)!r}"
         return f"{what}, {default}" + (f": {self.doc}" if self.doc else "")
 
+    def bound(self, value: float) -> str:
+        """A bound as text: exact for an integer parameter, shortest form for a number."""
+        return str(int(value)) if self.kind == "integer" else f"{value:g}"
+
     def validate(self, value: Any) -> Any:
         """The value in canonical form, or a BuildError (key: this parameter) saying why."""
-        checked = _VALIDATORS[self.kind](self, value)
-        if self.minimum is not None and np.any(np.asarray(checked) < self.minimum):
-            raise BuildError(f"must be >= {self.minimum:g}, got {to_plain(checked)!r}", self.name)
-        if self.maximum is not None and np.any(np.asarray(checked) > self.maximum):
-            raise BuildError(f"must be <= {self.maximum:g}, got {to_plain(checked)!r}", self.name)
-        return checked
+        return _VALIDATORS[self.kind](self, value)
 
 
 def _number(param: Param, value: Any) -> np.ndarray:
@@ -92,7 +98,7 @@ def _number(param: Param, value: Any) -> np.ndarray:
         raise BuildError(f"must be a number or array of numbers, got {value!r}", param.name)
     try:
         array = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise BuildError(
             f"must be a number or a rectangular array of numbers, got {value!r}", param.name
         ) from None
@@ -108,18 +114,63 @@ def _number(param: Param, value: Any) -> np.ndarray:
                     f"must have {want} entries along axis {axis}, got shape {array.shape}",
                     param.name,
                 )
+    if array.size == 0 and not _empty_default(param):
+        what = f" ({param.doc})" if param.doc else ""
+        raise BuildError(f"must not be empty{what}, got {value!r}", param.name)
     if not np.all(np.isfinite(array)):
         raise BuildError(f"must be finite, got {value!r}", param.name)
+    _check_bounds(param, array)
     array.setflags(write=False)
     return array
 
 
-def _integer(param: Param, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer | float):
-        raise BuildError(f"must be an integer, got {value!r}", param.name)
-    if not float(value).is_integer() or abs(value) > 2**53:
-        raise BuildError(f"must be an integer (of at most 2^53), got {value!r}", param.name)
+def _empty_default(param: Param) -> bool:
+    """Whether the parameter's default is an empty array: then empty means 'not given' (e.g.
+    derive it); otherwise an empty value has no meaning (a gain of no channels)."""
+    return not param.required and np.size(param.default) == 0
+
+
+def _check_bounds(param: Param, array: np.ndarray) -> None:
+    """Refuse entries outside [minimum, maximum], naming the parameter."""
+    if param.minimum is not None and np.any(array < param.minimum):
+        raise BuildError(
+            f"must be >= {param.bound(param.minimum)}, got {to_plain(array)!r}", param.name
+        )
+    if param.maximum is not None and np.any(array > param.maximum):
+        raise BuildError(
+            f"must be <= {param.bound(param.maximum)}, got {to_plain(array)!r}", param.name
+        )
+
+
+def integral(value: Any) -> int | None:
+    """`value` as an int when it is a whole number of magnitude at most 2^53 (exact as a float,
+    well inside the int64 a kernel holds), else None; booleans and strings are not numbers."""
+    if isinstance(value, bool | np.bool_) or not isinstance(
+        value, int | float | np.integer | np.floating
+    ):
+        return None
+    if not -INTEGER_LIMIT <= value <= INTEGER_LIMIT or not float(value).is_integer():
+        return None
     return int(value)
+
+
+def _integer(param: Param, value: Any) -> int | str:
+    word = param.default if isinstance(param.default, str) else None
+    if isinstance(value, str) and value == word:
+        return word  # a word default ("auto"): the block derives the number when built
+    low = -INTEGER_LIMIT if param.minimum is None else max(math.ceil(param.minimum), -INTEGER_LIMIT)
+    high = INTEGER_LIMIT if param.maximum is None else min(math.floor(param.maximum), INTEGER_LIMIT)
+    number = integral(value)
+    if number is None or not low <= number <= high:
+        span = f">= {_integer_text(low)} and <= {_integer_text(high)}"
+        also = "" if word is None else f", or {word!r}"
+        raise BuildError(f"must be an integer {span}{also}, got {value!r}", param.name)
+    return number
+
+
+def _integer_text(number: int) -> str:
+    """An integer bound as text, the ±2^53 limit by name."""
+    return {INTEGER_LIMIT: "2^53", -INTEGER_LIMIT: "-2^53"}.get(number, str(number))
 
 
 def _bool(param: Param, value: Any) -> bool:
@@ -143,13 +194,14 @@ def _text(param: Param, value: Any) -> str:
 
 
 def _function(param: Param, value: Any) -> Callable:
-    if isinstance(value, str):
-        return import_object(value, param.name)
-    if not callable(value):
+    found = import_object(value, param.name) if isinstance(value, str) else value
+    if not isinstance(found, CPUDispatcher):
         raise BuildError(
-            f"must be an njit function or a 'module:function' path, got {value!r}", param.name
+            f"must be a numba.njit function (decorate it with @numba.njit) or the "
+            f"'module:function' path of one, got {value!r}",
+            param.name,
         )
-    return value
+    return found
 
 
 def _object(param: Param, value: Any) -> Any:
@@ -168,14 +220,19 @@ _VALIDATORS: dict[str, Callable[[Param, Any], Any]] = {
 
 
 def import_object(path: str, key: str) -> Any:
-    """The object named 'package.module:attribute' (imported, never evaluated)."""
-    module_name, sep, attribute = path.partition(":")
-    if not sep or not module_name or not attribute:
-        raise BuildError(f"must be a 'module:function' path, got {path!r}", key)
+    """The object named 'package.module:attribute' (imported, never evaluated): the form is
+    checked before anything is imported; a module that fails to import is a BuildError."""
+    if not OBJECT_PATH.fullmatch(path):
+        raise BuildError(
+            f"must be a 'package.module:function' path of Python identifiers, got {path!r}", key
+        )
+    module_name, _, attribute = path.partition(":")
     try:
         obj: Any = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise BuildError(f"cannot import module {module_name!r} ({exc})", key) from None
+    except Exception as exc:  # the module's own code ran and failed: report it, whatever it was
+        raise BuildError(
+            f"cannot import module {module_name!r} ({type(exc).__name__}: {exc})", key
+        ) from None
     for part in attribute.split("."):
         if not hasattr(obj, part):
             raise BuildError(f"module {module_name!r} has no attribute {attribute!r}", key)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,6 +17,7 @@ from .files import atomic_write
 
 _META_KEY = "__meta__"
 _TIME_KEY = "__t__"
+_NOT_RESULTS = "not an .npz archive of results written by Results.save"
 
 
 @dataclass
@@ -59,11 +61,20 @@ class Results(Mapping[str, np.ndarray]):
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Results:
-        """Read results saved by `save`."""
+        """Read results saved by `save`; a missing, truncated or foreign file is an LtvffError
+        naming it."""
         try:
-            with np.load(path, allow_pickle=False) as data:
-                meta = json.loads(str(data[_META_KEY]))
-                signals = {k: data[k] for k in data.files if k not in (_META_KEY, _TIME_KEY)}
-                return cls(data[_TIME_KEY], signals, meta)
-        except (OSError, KeyError, ValueError) as exc:
-            raise LtvffError(f"cannot read results from {path}: {exc}") from None
+            with open(path, "rb") as file:
+                if not zipfile.is_zipfile(file):
+                    raise LtvffError(
+                        _NOT_RESULTS + " (truncated, or another kind of file)", str(path)
+                    )
+                file.seek(0)
+                with np.load(file, allow_pickle=False) as data:
+                    meta = json.loads(str(data[_META_KEY]))
+                    signals = {k: data[k] for k in data.files if k not in (_META_KEY, _TIME_KEY)}
+                    return cls(data[_TIME_KEY], signals, meta)
+        except OSError as exc:
+            raise LtvffError(f"cannot read results: {exc.strerror or exc}", str(path)) from None
+        except (KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            raise LtvffError(f"{_NOT_RESULTS} ({exc})", str(path)) from None

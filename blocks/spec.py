@@ -26,6 +26,8 @@ from __future__ import annotations
 import copy
 import math
 import os
+import re
+import stat
 import tomllib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -42,23 +44,39 @@ from .registry import block_type
 from .system import System
 
 SIM_KEYS = ("Ts", "t_end", "log", "name")
+PLAIN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")  # one path component, never '..'
+MAX_SPEC_BYTES = 16 * 2**20  # spec files are text a person writes: far smaller
+INT64 = (-(2**63), 2**63 - 1)  # TOML's integers
 DIAGRAM_KEYS = ("blocks", "connect", "subsystems")
 SUBSYSTEM_KEYS = ("blocks", "connect", "inputs", "outputs")
 
 
 @dataclass
 class Spec:
-    """A parsed spec: the raw data (after overrides) and where it came from."""
+    """A parsed spec: the raw data (after overrides), where it came from, and the overrides
+    applied to it as (dotted key, value) pairs, kept so that tables replaced later (a study's
+    variants) can have them applied again."""
 
     data: dict[str, Any]
     source: str = "<spec>"
     extra_sections: tuple[str, ...] = field(default=())
+    overrides: tuple[tuple[str, Any], ...] = field(default=())
 
     @property
     def name(self) -> str:
-        """The scenario name: sim.name, or the file's stem."""
-        given = self.data.get("sim", {}).get("name")
-        return str(given) if given else Path(self.source).stem
+        """The scenario name, which names output folders (out/<name>): sim.name, refused
+        unless a plain name, or else the file's stem made plain."""
+        sim = self.data.get("sim")
+        given = sim.get("name") if isinstance(sim, dict) else None
+        if given is None:
+            return plain_name(Path(self.source).stem)
+        if not (isinstance(given, str) and PLAIN_NAME.fullmatch(given)):
+            raise BuildError(
+                "must be a plain name (it names the output folder): up to 100 letters, digits, "
+                f"'.', '_' or '-', starting with a letter or digit; got {given!r}",
+                "sim.name",
+            )
+        return given
 
     def sim(self) -> dict[str, Any]:
         """The [sim] table, checked: Ts and t_end positive numbers, log a list of names."""
@@ -131,12 +149,13 @@ class Spec:
         return path
 
     def with_overrides(self, assignments: Iterable[str]) -> Spec:
-        """A copy with 'dotted.key=value' assignments applied (values parsed as TOML)."""
+        """A copy with 'dotted.key=value' assignments applied (values parsed as TOML), which
+        remembers them after this spec's own overrides."""
+        parsed = tuple(parse_assignment(assignment) for assignment in assignments)
         data = copy.deepcopy(self.data)
-        for assignment in assignments:
-            key, value = parse_assignment(assignment)
+        for key, value in parsed:
             set_dotted(data, key, value)
-        return Spec(data, self.source, self.extra_sections)
+        return Spec(data, self.source, self.extra_sections, (*self.overrides, *parsed))
 
     def to_toml(self) -> str:
         """The spec as TOML text."""
@@ -169,15 +188,11 @@ def load_spec(
     extra_sections: tuple[str, ...] = (),
     _within: tuple[str, ...] = (),
 ) -> Spec:
-    """Read a TOML spec file; syntax errors become BuildErrors naming the file and line.
+    """Read a TOML spec file; whatever makes it unreadable is a BuildError naming the file.
 
     `extends = "other.toml"` (relative to this file) takes that spec and overlays this one.
     """
-    try:
-        text = Path(path).read_text()
-    except OSError as exc:
-        raise BuildError(f"cannot read spec file: {exc.strerror}", str(path)) from None
-    spec = parse_spec(text, str(path), extra_sections)
+    spec = parse_spec(read_spec_text(Path(path)), str(path), extra_sections)
     parent = spec.data.pop("extends", None)
     if parent is None:
         return spec
@@ -191,25 +206,98 @@ def load_spec(
 
 
 def parse_spec(text: str, source: str = "<spec>", extra_sections: tuple[str, ...] = ()) -> Spec:
-    """Parse TOML spec text."""
+    """Parse TOML spec text; what cannot be read is a BuildError naming `source`."""
     try:
-        data = tomllib.loads(text)
+        data = read_toml(text, source)
     except tomllib.TOMLDecodeError as exc:
         raise BuildError(f"not valid TOML: {exc}", source) from None
+    _check_integers(data, source)
     return Spec(data, source, extra_sections)
 
 
 def parse_assignment(assignment: str) -> tuple[str, Any]:
-    """'a.b=value' as ('a.b', value): value read as a TOML value, else kept as a string."""
+    """'a.b=value' as ('a.b', value): value read as a TOML value, else kept as a string; a
+    value TOML reads but cannot hold (an integer beyond 64 bits) is a BuildError naming a.b."""
     key, sep, raw = assignment.partition("=")
     key = key.strip()
     if not sep or not key or any(not part for part in key.split(".")):
         raise BuildError(f"an override must read KEY=VALUE with a dotted KEY, got {assignment!r}")
     try:
-        value = tomllib.loads(f"value = {raw.strip()}")["value"]
+        table = read_toml(f"value = {raw.strip()}", key)
     except tomllib.TOMLDecodeError:
-        value = raw.strip()
-    return key, value
+        return key, raw.strip()
+    if list(table) != ["value"]:
+        raise BuildError(f"must be one TOML value, got {raw.strip()!r}", key)
+    _check_integers({key: table["value"]}, key)
+    return key, table["value"]
+
+
+def read_spec_text(path: Path) -> str:
+    """The text of a spec file: a regular file of at most MAX_SPEC_BYTES, in UTF-8; else a
+    BuildError naming it."""
+    try:
+        data = _read_regular(path, MAX_SPEC_BYTES + 1)
+    except OSError as exc:
+        raise BuildError(f"cannot read spec file: {exc.strerror or exc}", str(path)) from None
+    if len(data) > MAX_SPEC_BYTES:
+        raise BuildError(f"larger than {MAX_SPEC_BYTES // 2**20} MiB: not a spec file", str(path))
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise BuildError(
+            f"not UTF-8 text: byte {data[exc.start]:#04x} at offset {exc.start} (line {line})",
+            str(path),
+        ) from None
+
+
+def _read_regular(path: Path, limit: int) -> bytes:
+    """At most `limit` bytes of a regular file, opened without blocking so that a FIFO or a
+    device is refused (a BuildError naming it), not read."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise BuildError("not a regular file: a spec is a TOML text file", str(path))
+        with open(fd, "rb", closefd=False) as file:
+            return file.read(limit)
+    finally:
+        os.close(fd)
+
+
+def read_toml(text: str, key: str) -> dict[str, Any]:
+    """tomllib.loads; its syntax errors (TOMLDecodeError) raised as they are, the other
+    failures of its reader a BuildError naming `key`."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        raise
+    except ValueError:  # int() refuses more digits than sys.get_int_max_str_digits()
+        raise BuildError(
+            "an integer of thousands of digits: TOML integers are 64-bit", key
+        ) from None
+    except RecursionError:
+        raise BuildError("arrays or tables nested too deeply to read", key) from None
+
+
+def _check_integers(data: Mapping[str, Any], key: str) -> None:
+    """Refuse an integer outside TOML's 64-bit range anywhere in `data`, naming where."""
+    stack: list[tuple[str, Any]] = list(data.items())
+    while stack:
+        path, value = stack.pop()
+        if isinstance(value, dict):
+            stack += [(f"{path}.{k}", v) for k, v in value.items()]
+        elif isinstance(value, list):
+            stack += [(f"{path}[{i}]", v) for i, v in enumerate(value)]
+        elif isinstance(value, int) and not INT64[0] <= value <= INT64[1]:
+            message = f"the integer at {path} is beyond TOML's 64-bit integers (-2^63 to 2^63 - 1)"
+            raise BuildError(message, key)
+
+
+def plain_name(text: str) -> str:
+    """`text` made a plain name (see PLAIN_NAME): other characters become '_', leading and
+    trailing '._-' dropped, at most 100 characters; 'spec' when nothing is left."""
+    plain = re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("._-")[:100]
+    return plain or "spec"
 
 
 def set_dotted(data: dict[str, Any], key: str, value: Any) -> None:

@@ -24,10 +24,12 @@ from typing import Any
 
 import numpy as np
 
-from .block import Block
+from . import sampling
+from .block import Block, refused_as_build_error
 from .codegen import BlockLayout, generate_source, load_loop
 from .diagram import Diagram
 from .errors import BuildError, LtvffError, SimulationError
+from .memory import FLOAT_BYTES, require
 from .progress import Logger, default_progress
 from .results import Results
 from .schedule import FlatDiagram, Wiring, flatten, output_calls
@@ -98,6 +100,8 @@ class System:
             {b.path: slice(*b.state) for b in self._layouts if b.state[1] > b.state[0]}
         )
         self.logged: tuple[str, ...] = tuple(self._resolve_log(log))
+        if t_end is not None:
+            self._require_log_memory(self.samples_for(t_end), "sim.t_end")
         index = {b.path: i for i, b in enumerate(self._layouts)}
         self._calls = [index[path] for path in calls]
         n_sig = max((b for _, a, b in self._all_outputs()), default=0)
@@ -114,7 +118,8 @@ class System:
 
     def _bind(self, path: str, block: Block) -> Block:
         try:
-            bound = block.bind(self.wiring(path))
+            with refused_as_build_error("its inputs and the run"):
+                bound = block.bind(self.wiring(path))
         except LtvffError as exc:
             raise exc.at(path) from None
         if not isinstance(bound, type(block)):
@@ -133,7 +138,29 @@ class System:
 
     # --- layout -----------------------------------------------------------------------------
 
+    def _require_layout_memory(self) -> None:
+        """Refuse, naming the largest block, signals and states beyond the memory limit (a
+        simulator holds three copies of each: its own, the start of a chunk, the initial one)."""
+        sizes = {
+            path: block.n_states() + sum(block.output_widths().values())
+            for path, block in self.blocks.items()
+        }
+        total = 3 * FLOAT_BYTES * sum(sizes.values())
+        largest = max(sizes, key=sizes.__getitem__, default="")
+        require(total, largest, f"the signals and states of {len(sizes)} blocks")
+
+    def _require_log_memory(self, samples: int, key: str) -> None:
+        """Refuse a run whose logged signals would not fit in memory, naming `key`."""
+        width = sum(self.signals[name].stop - self.signals[name].start for name in self.logged)
+        require(
+            float(samples) * width * FLOAT_BYTES,
+            key,
+            f"logging {width} values at each of {samples:.4g} samples (t_end / Ts = "
+            f"{samples:.4g}; log fewer signals with sim.log, or run shorter)",
+        )
+
     def _lay_out(self, flat: FlatDiagram) -> tuple[list[BlockLayout], list[np.ndarray], np.ndarray]:
+        self._require_layout_memory()
         out_offset: dict[tuple[str, str], tuple[int, int]] = {}
         position = 0
         for path, block in self.blocks.items():
@@ -151,9 +178,10 @@ class System:
                         path,
                     )
             try:
-                arrays = block.kernel_params(block.rate * self.Ts)
-                output_kernel, update_kernel = block.kernels()
-                x0 = np.asarray(block.initial_state(), dtype=np.float64).ravel()
+                with refused_as_build_error(f"its arrays at dt = {block.rate * self.Ts:g} s"):
+                    arrays = block.kernel_params(block.rate * self.Ts)
+                    output_kernel, update_kernel = block.kernels()
+                    x0 = np.asarray(block.initial_state(), dtype=np.float64).ravel()
             except LtvffError as exc:
                 raise exc.at(path) from None
             if x0.shape[0] != block.n_states():
@@ -217,10 +245,9 @@ class System:
     # --- running ----------------------------------------------------------------------------
 
     def samples_for(self, t_end: float) -> int:
-        """Number of samples k Ts with 0 <= k Ts < t_end."""
-        if not (isinstance(t_end, int | float) and math.isfinite(t_end) and t_end > 0):
-            raise BuildError(f"t_end must be a positive number of seconds, got {t_end!r}", "t_end")
-        return max(1, round(t_end / self.Ts))
+        """Number of samples of a run of t_end > 0 seconds: those k >= 0 with k Ts < t_end, a
+        t_end within a relative 1e-9 of a multiple of Ts counting as that multiple."""
+        return sampling.samples_for(t_end, self.Ts)
 
     def simulator(self, chunk: int = DEFAULT_CHUNK, loggers: Iterable[Logger] = ()) -> Simulator:
         """A fresh simulation of this system at t = 0; `loggers` record every advance of it
@@ -236,14 +263,17 @@ class System:
         keep: bool = True,
         chunk: int = DEFAULT_CHUNK,
     ) -> Results:
-        """Run from t = 0 for `samples` (or up to `t_end`) and return the results.
+        """Run from t = 0 for `samples`, or the samples_for(t_end) of the run up to `t_end`
+        (given, else the system's own), and return the results.
 
         keep=False hands chunks to the loggers only, for runs too long to hold in memory.
         """
+        if samples is not None and t_end is not None:
+            raise BuildError("give t_end or samples, not both", "samples")
         if samples is None:
-            if t_end is None:
-                raise BuildError("give t_end or samples", "t_end")
-            samples = self.samples_for(t_end)
+            if t_end is None and self.t_end is None:
+                raise BuildError("give t_end or samples (this system has no t_end)", "t_end")
+            samples = self.samples_for(self.t_end if t_end is None else t_end)
         sim = Simulator(self, chunk, keep=keep)
         sim.advance(samples, loggers=[*loggers, *default_progress(progress)])
         return sim.results()
@@ -337,8 +367,10 @@ class Simulator:
         self.close()
 
     def advance_to(self, t: float, loggers: Iterable[Logger] = ()) -> None:
-        """Compute every sample before time `t` (k Ts < t)."""
-        target = math.ceil(t / self.system.Ts - 1e-9)
+        """Compute every sample before time `t` not computed yet: the first
+        samples_before(t) of the run (k Ts < t, a t within a relative 1e-9 of a multiple of
+        Ts counting as that multiple), as System.run(t_end=t) does."""
+        target = sampling.samples_before(t, self.system.Ts)
         self.advance(max(target - self.k, 0), loggers)
 
     def _advance(self, samples: int, loggers: list[Logger]) -> None:
@@ -366,6 +398,7 @@ class Simulator:
         """Room in the results store for `samples` more samples (one allocation per run)."""
         rows = self._store.shape[0]
         if self.keep and self.k + samples > rows:
+            self.system._require_log_memory(self.k + samples, "samples")
             grown = np.empty((max(self.k + samples, 2 * rows), self._store.shape[1]))
             grown[: self.k] = self._store[: self.k]
             self._store = grown

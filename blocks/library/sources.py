@@ -24,8 +24,8 @@ class _VectorSource(Block):
     def check(self) -> None:
         sizes = {name: self.parameters[name].size for name in self.shaped}
         for name in self.shaped:
-            if self.parameters[name].ndim > 1 or sizes[name] == 0:
-                raise BuildError("must be a scalar or a non-empty vector", name)
+            if self.parameters[name].ndim > 1:  # an empty one is refused by its Param
+                raise BuildError("must be a scalar or a vector", name)
         widths = {s for s in sizes.values() if s != 1}
         if len(widths) > 1:
             raise BuildError(f"vector parameters must have one length, got {sizes}", self.shaped[0])
@@ -122,10 +122,8 @@ class Table(Block):
 
     def check(self) -> None:
         values, times = self.values, self.times
-        if values.ndim not in (1, 2) or values.shape[0] == 0:
-            raise BuildError(
-                f"must be a non-empty vector or matrix, got shape {values.shape}", "values"
-            )
+        if values.ndim not in (1, 2):  # an empty one is refused by its Param
+            raise BuildError(f"must be a vector or matrix, got shape {values.shape}", "values")
         if times.ndim != 1 or times.size not in (0, values.shape[0]):
             raise BuildError(
                 f"must be empty or have one entry per row of values "
@@ -188,10 +186,6 @@ class Function(Block):
         1, "length of the returned vector (1 for a float)", kind="integer", minimum=1, maximum=10**6
     )
     feedthrough = {"y": ()}
-
-    def check(self) -> None:
-        if not isinstance(self.function, numba.core.registry.CPUDispatcher):
-            raise BuildError("must be a numba.njit function of one float (time)", "function")
 
     def output_widths(self) -> dict[str, int]:
         return {"y": self.width}

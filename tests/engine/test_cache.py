@@ -84,3 +84,54 @@ def test_a_second_process_loads_the_loop_from_disk():
         check=True,
     ).stdout.split()
     assert out == ["1", "0"], out
+
+
+HELPMOD = """
+import numba
+
+
+@numba.njit
+def g(t):
+    return {value} * t
+"""
+
+USERMOD = """
+import numba
+import helpmod
+
+
+@numba.njit
+def f(t):
+    return helpmod.g(t)
+"""
+
+RUN_FUNCTION_BLOCK = """
+from blocks import Diagram
+
+d = Diagram()
+d.add("f", "function", function="usermod:f")
+print(d.build(0.5).run(samples=3)["f.y"][-1])
+"""
+
+
+def test_a_helper_edited_between_processes_is_seen_through_a_module_attribute(tmp_path):
+    """f calls helpmod.g(t): the next process runs the edited g, not the cached loop."""
+    (tmp_path / "usermod.py").write_text(USERMOD)
+    root = Path(__file__).resolve().parents[2]
+    env = {
+        **os.environ,
+        "PYTHONPATH": f"{tmp_path}{os.pathsep}{root}",
+        "LTVFF_CACHE_DIR": str(tmp_path / "cache"),
+    }
+
+    def y_at_one_second() -> float:
+        done = subprocess.run(
+            [sys.executable, "-c", RUN_FUNCTION_BLOCK], capture_output=True, text=True, env=env
+        )
+        assert done.returncode == 0, done.stderr
+        return float(done.stdout)
+
+    (tmp_path / "helpmod.py").write_text(HELPMOD.format(value=2.0))
+    assert y_at_one_second() == 2.0
+    (tmp_path / "helpmod.py").write_text(HELPMOD.format(value=3.0))
+    assert y_at_one_second() == 3.0

@@ -48,8 +48,8 @@ def test_missing_parameter():
 @pytest.mark.parametrize(
     ("params", "words", "key"),
     [
-        ({"value": [[1.0], [2.0]]}, ["scalar or a non-empty vector"], "c.value"),
-        ({"value": []}, ["scalar or a non-empty vector"], "c.value"),
+        ({"value": [[1.0], [2.0]]}, ["scalar or a vector"], "c.value"),
+        ({"value": []}, ["must not be empty"], "c.value"),
         ({"value": np.nan}, ["must be finite"], "c.value"),
         ({"value": "one"}, ["must be a number"], "c.value"),
         ({"value": [1.0, np.inf]}, ["must be finite"], "c.value"),
