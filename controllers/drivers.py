@@ -16,6 +16,7 @@ from typing import TypeVar
 import numpy as np
 
 from blocks import Block, BuildError
+from blocks.memory import FLOAT_BYTES, require
 from blocks.schedule import Wiring
 from controllers.poi import FloatArray
 from controllers.poi_blocks import PoiSource
@@ -24,6 +25,7 @@ from controllers.setpoint_blocks import PlannedSetpoint
 
 # Fewest points of a build-time check grid: resolves the POI however coarse the sampling.
 CHECK_POINTS = 2001
+CHECK_ARRAYS = 8  # arrays over the grid that a check holds at once (times, C, C', D, ...)
 
 B = TypeVar("B", bound=Block)
 
@@ -50,6 +52,13 @@ class Drivers:
     def times(self, until: float, dt: float) -> FloatArray:
         """A check grid on [0, until], no coarser than the block's sample time dt."""
         n = max(CHECK_POINTS, math.ceil(until / dt) + 1)
+        require(
+            n * CHECK_ARRAYS * FLOAT_BYTES,
+            "sim.t_end",
+            f"checking the feedforward at every sample of [0, {until:g}] s ({n:.3g} samples at "
+            f"{dt:g} s)",
+            rooted=True,
+        )
         return np.linspace(0.0, until, n)
 
 

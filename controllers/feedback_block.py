@@ -14,6 +14,7 @@ import numpy as np
 
 from blocks import Block, BuildError, Param, kernel, register
 from blocks.kernels import assign
+from blocks.memory import FLOAT_BYTES, require
 from blocks.schedule import Wiring
 from controllers.block_params import TABLE_I, optional_param, optional_value
 from controllers.margins import unstable_positions
@@ -26,6 +27,7 @@ BEAM_PLANTS = ("modal_beam", "fd_beam")
 BEAM_PARAMETERS = ("L", "A", "rho", "E", "I", "c_d")
 CHECK_MODES = 5  # modes of the frozen model of a plant that declares no n_modes (FD)
 FROZEN_POSITIONS = 5  # r_p values checked, spread over the POI's range
+CHECK_MATRICES = 16  # dense state-matrix copies the check holds at once (expm, eigvals)
 RANGE_SAMPLES = 401  # samples of a POI trajectory to find its range
 
 
@@ -126,6 +128,13 @@ class PID(Block):
             if model is None:
                 continue
             params, n_modes = model
+            order = 2 + 2 * n_modes + controller.A.shape[0]
+            require(
+                CHECK_MATRICES * order**2 * FLOAT_BYTES,
+                f"{path}.n_modes",
+                f"{wiring.path}: checking the sampled loop around {path} ({order} states)",
+                rooted=True,
+            )
             positions = np.linspace(max(lo, 0.0), min(hi, params.L), FROZEN_POSITIONS)
             unstable = unstable_positions(params, controller, dt, positions, n_modes)
             if unstable:

@@ -4,34 +4,50 @@ Each integrates its 2-state ODE online: the state at sample k is the inverse's s
 t_k + advance, and the update advances it by one sample with `substeps` RK4 steps, the reference
 and POI evaluated analytically at every stage (controllers.feedforward.ltv_functions). The
 inverse starts at rest at t = advance, exact when the reference is still at rest then (checked).
-Building checks the law over every time the kernels evaluate (D > 0, or C != 0); at run time a
-force beyond divergence_ratio times the rigid-body peak m max|a_d| is written as NaN, which
-stops the run naming this block's u.
+Building checks the law over every time the kernels evaluate (D > 0, or C != 0), then the RK4
+stability of its ODE there (controllers.feedforward.stiffest_point): substeps "auto" takes the
+fewest >= 4 that are stable (said in a warning when more than 4), a given count that is too few
+is refused, and so is a design that would need more than 10^4. At run time a force beyond
+divergence_ratio times the rigid-body peak m max|a_d| is written as NaN, which stops the run
+naming this block's u.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from functools import cache
+from typing import ClassVar, cast
 
 import numba
 import numpy as np
+from numpy.typing import NDArray
 
 from blocks import BuildError, Param, register
+from blocks.schedule import Wiring
 from controllers.block_params import optional_param, optional_value
 from controllers.drivers import Drivers
 from controllers.feedforward import (
     COMPLIANCE_INVERSE,
     RESONANT,
     RESONANT_PRINTED_K1,
+    RK4_MARGIN,
     LTVInverse,
+    Stiffness,
     check_compliance_invertible,
     check_feasibility,
+    inverse_eigenvalues,
+    inverse_gains,
     ltv_functions,
+    stiffest_point,
 )
 from controllers.feedforward_blocks import TimeVaryingFeedforward
-from controllers.poi import PoiEvaluator
+from controllers.poi import FloatArray, PoiEvaluator, compliance_in_time
 from plants.modes import beam_modes
+
+AUTO = "auto"  # substeps: chosen at build from the stiffness along the trajectory
+AUTO_LEAST = 4  # fewest substeps auto chooses: RK4 accurate to ~1e-5 of the flexible part
+MAX_SUBSTEPS = 10**4  # most substeps per sample: bounds the cost of a run
 
 
 @cache
@@ -69,11 +85,22 @@ def _ltv_kernels(poi: PoiEvaluator) -> tuple[Callable[..., None], Callable[..., 
 class LTVInverseFeedforward(TimeVaryingFeedforward):
     """Base of the LTV inverses: RK4 substeps, the divergence guard, the kernels, the start."""
 
-    substeps = Param(4, "RK4 steps per sample", kind="integer", minimum=1, maximum=10**4)
+    substeps = Param(
+        AUTO,
+        f"RK4 steps per sample; auto: the fewest >= {AUTO_LEAST} keeping RK4 stable along the "
+        "run (chosen at build, warned when more); a count too few for that is refused",
+        kind="integer",
+        minimum=1,
+        maximum=MAX_SUBSTEPS,
+    )
     divergence_ratio = Param(
         100.0, "stop the run when |u| exceeds this multiple of the rigid-body peak m max|a_d|"
     )
     state_size = 2
+    # What makes the inverse stiff (the key of a too-stiff error) and what would ease it.
+    stiff_key: ClassVar[str] = "poi"
+    stiff_remedy: ClassVar[str] = "keep the POI farther from the zero of C(r)"
+    chosen_substeps: int | None = None  # the RK4 steps per sample it runs: set by bind
 
     def law(self) -> int:
         """The controllers.feedforward law code."""
@@ -107,6 +134,59 @@ class LTVInverseFeedforward(TimeVaryingFeedforward):
         dt = self.rate * drivers.Ts
         return drivers.times(drivers.span() + self.advance_time(dt) + dt, dt)
 
+    def bind(self, wiring: Wiring) -> LTVInverseFeedforward:
+        """Bound as every feedforward block, with the RK4 substeps it runs chosen for its run
+        (a warning says how many when auto takes more than the least)."""
+        bound = cast(LTVInverseFeedforward, super().bind(wiring))
+        stiffness = bound.stiffness(bound.drivers())
+        bound.chosen_substeps = bound.choose_substeps(stiffness, self.rate * wiring.Ts)
+        if self.substeps == AUTO and bound.chosen_substeps > AUTO_LEAST:
+            warnings.warn(
+                f"{wiring.path}: {bound.chosen_substeps} RK4 substeps per sample (the inverse "
+                f"is stiff near t = {stiffness.time:.4g} s: |lambda| = "
+                f"{abs(stiffness.eigenvalue):.4g} rad/s)",
+                stacklevel=2,
+            )
+        return bound
+
+    def stiffness(self, drivers: Drivers) -> Stiffness:
+        """Where along the run the inverse's ODE needs the most RK4 steps per sample, how many."""
+        poi, model, mass = drivers.require_poi(), self.compliance(), self.model_mass()
+        law, (omega_s, zeta_s) = self.law(), self.resonance()
+
+        def eigenvalues(times: FloatArray) -> NDArray[np.complex128]:
+            """Eigenvalues of the ODE's A(t) at the times, from C(r_p(t)) and its derivatives."""
+            C, Cd, Cdd = compliance_in_time(model, *poi.states(times))
+            return inverse_eigenvalues(*inverse_gains(law, C, Cd, Cdd, mass, omega_s, zeta_s))
+
+        return stiffest_point(eigenvalues, self.rate * drivers.Ts, self.check_times(drivers))
+
+    def choose_substeps(self, stiffness: Stiffness, dt: float) -> int:
+        """The RK4 steps per sample (of dt) to run: as given, or auto; BuildError when the given
+        count is too few to be stable, or when stability would need more than MAX_SUBSTEPS."""
+        needed = stiffness.substeps()
+        where = (
+            f"near t = {stiffness.time:.6g} s its ODE has the eigenvalue lambda = "
+            f"{stiffness.eigenvalue:.6g} rad/s, and RK4 with h = {dt:g} s / substeps is stable "
+            f"(|R({RK4_MARGIN:g} h lambda)| <= 1, R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24) from "
+            f"{needed} substeps"
+        )
+        if needed > MAX_SUBSTEPS:
+            raise BuildError(
+                f"admissible, but too stiff for RK4 at this sample time: {where}, more than the "
+                f"{MAX_SUBSTEPS} allowed; {self.stiff_remedy}",
+                self.stiff_key,
+            )
+        if self.substeps == AUTO:
+            return max(AUTO_LEAST, needed)
+        if self.substeps < needed:
+            raise BuildError(
+                f"{self.substeps} RK4 steps per sample are unstable: {where}; give substeps >= "
+                f"{needed}, or {AUTO!r}",
+                "substeps",
+            )
+        return int(self.substeps)
+
     def driven_kernel_params(self, dt: float, drivers: Drivers) -> dict[str, np.ndarray]:
         arrays = super().driven_kernel_params(dt, drivers)
         omega_s, zeta_s = self.resonance()
@@ -117,7 +197,7 @@ class LTVInverseFeedforward(TimeVaryingFeedforward):
             "omega_s": np.array([omega_s]),
             "zeta_s": np.array([zeta_s]),
             "u_max": np.array([float(self.divergence_ratio) * peak_force]),
-            "substeps": np.array([self.substeps], dtype=np.int64),
+            "substeps": np.array([self.chosen_substeps], dtype=np.int64),
             "dt": np.array([dt]),
         }
 
@@ -127,7 +207,11 @@ class LTVInverseFeedforward(TimeVaryingFeedforward):
 
 @register
 class ComplianceInverseFeedforward(LTVInverseFeedforward):
-    """Exact inverse of 1/(m p^2) + C(t) (eq. 6, MODEL.md section 4): undamped, it rings."""
+    """Exact inverse of 1/(m p^2) + C(t) (eq. 6, MODEL.md section 4): undamped, it rings.
+
+    At 1/sqrt(m C): near C = 0 without bound. Substeps auto keep RK4 stable there, not accurate
+    (a step near RK4's stability edge damps that ringing).
+    """
 
     type_name = "ff_compliance_ltv"
 
@@ -150,6 +234,8 @@ class ResonantFeedforward(LTVInverseFeedforward):
     """Inverse of 1/(m p^2) + C(t) w^2/(p^2 + 2 zeta w p + w^2) (eq. 10-15, MODEL.md 4, 7.3)."""
 
     type_name = "ff_resonant_ltv"
+    stiff_key = "omega_s"
+    stiff_remedy = "a lower omega_s keeps D = 1 + omega_s^2 m C(t) farther from 0"
     omega_s = optional_param("model resonance [rad/s]; empty: the beam's first mode omega_1")
     zeta_s = Param(0.15, "model damping", minimum=0.0)
     k1_form = Param(

@@ -16,12 +16,14 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.signal
+import scipy.linalg
 from numpy.typing import NDArray
 from scipy.optimize import brentq, minimize_scalar
 
 from controllers.pid import DiscreteStateSpace
+from plants.fd import oscillator_zoh, rigid_zoh
 from plants.lti import modal_state_space
+from plants.modes import beam_modes
 from plants.parameters import BeamParameters
 
 FloatArray = NDArray[np.float64]
@@ -50,13 +52,20 @@ def discrete_plants(
 ) -> list[DiscreteStateSpace]:
     """Exact ZOH discretisations at Ts of the frozen-POI modal plants u -> y(r_p), one per r_p.
 
-    Only the output row depends on r_p, so A and B are discretised once (the costly expm).
+    Only the output row depends on r_p, so A and B are discretised once, mode by mode as the
+    modal_beam block does (one expm of the whole state matrix loses the stiff modes' precision
+    and costs O(n^3)).
     """
     r = [float(value) for value in positions]
     if not r:
         return []
     plant = modal_state_space(params, n_modes, r[0], r[1:])
-    A, B, C, D, _ = scipy.signal.cont2discrete((plant.A, plant.B, plant.C, plant.D), Ts, "zoh")
+    modes = beam_modes(params, n_modes)
+    Phi, Gamma = oscillator_zoh(modes.omega, modes.zeta, modes.omega**2, Ts)
+    rigid_Phi, rigid_Gamma = rigid_zoh(params.mass, Ts)
+    A = scipy.linalg.block_diag(rigid_Phi, *Phi)
+    B = np.concatenate([rigid_Gamma, Gamma.ravel()])[:, None]
+    C, D = plant.C, plant.D
     return [DiscreteStateSpace(A, B, C[i : i + 1], D[i : i + 1]) for i in range(len(r))]
 
 

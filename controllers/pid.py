@@ -65,8 +65,16 @@ def loop_shaped_pid(
     lowpass_damping: float = 0.7,
 ) -> PIDGains:
     """The PID of MODEL.md section 8: lead zero w_c/ratio, pole w_c ratio, unit rigid loop gain."""
-    if not (math.isfinite(mass) and mass > 0.0):
-        raise ValueError(f"mass must be finite and > 0, got {mass!r}")
+    positive = {
+        "mass": mass,
+        "crossover_hz": crossover_hz,
+        "lead_ratio": lead_ratio,
+        "integrator_ratio": integrator_ratio,
+        "lowpass_ratio": lowpass_ratio,
+    }
+    for name, value in positive.items():
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"{name} must be finite and > 0, got {value!r}")
     wc = 2.0 * math.pi * crossover_hz
     shape = (wc / integrator_ratio, wc / lead_ratio, wc * lead_ratio, wc * lowpass_ratio)
     unit = _series_pid(1.0, *shape, lowpass_damping)

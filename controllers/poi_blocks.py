@@ -3,8 +3,9 @@
 Outputs r_p (width 1, for the plant) and poi = [r_p, r_p', r_p''] (width 3, for feedforward).
 A PoiSource also describes itself to the blocks it drives, which need the POI at times of their
 own: `evaluator()` is the njit PoiEvaluator and its parameter array (feedforward kernels call it
-at RK4 stage times), `trajectory(t)` gives r_p at times t (build-time checks) and
-`default_span()` the time span those checks cover when the run length is not known.
+at RK4 stage times), `trajectory(t)` gives r_p and `states(t)` [r_p, r_p', r_p''] at times t
+(build-time checks) and `default_span()` the time span those checks cover when the run length
+is not known.
 """
 
 from __future__ import annotations
@@ -18,7 +19,15 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from blocks import Block, BuildError, Param, register
-from controllers.poi import OMEGA, R0, FloatArray, PoiEvaluator, poi_cosine_at, poi_position
+from controllers.poi import (
+    OMEGA,
+    R0,
+    FloatArray,
+    PoiEvaluator,
+    poi_cosine_array,
+    poi_cosine_at,
+    poi_position,
+)
 
 
 @cache
@@ -46,6 +55,14 @@ class PoiSource(Block):
     def trajectory(self, t: ArrayLike) -> FloatArray:
         """r_p at the times t (any shape) [m]."""
         raise NotImplementedError
+
+    def states(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """r_p, r_p', r_p'' at the times t (any shape): the evaluator at each time."""
+        evaluator, params = self.evaluator()
+        times = np.asarray(t, dtype=float)
+        values = [evaluator(float(ti), params) for ti in times.ravel()]
+        rows = np.array(values, dtype=float).reshape(*times.shape, 3)
+        return rows[..., 0], rows[..., 1], rows[..., 2]
 
     def default_span(self) -> float:
         """The span [0, T] build-time checks cover when the run length is not given [s]."""
@@ -75,6 +92,9 @@ class PoiCosine(PoiSource):
 
     def trajectory(self, t: ArrayLike) -> FloatArray:
         return poi_position(t, float(self.r0), float(self.omega))
+
+    def states(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        return poi_cosine_array(t, float(self.r0), float(self.omega))
 
     def default_span(self) -> float:
         """One period 2 pi / omega."""

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from blocks import BuildError, Param, kernel, register
+from blocks.memory import FLOAT_BYTES, require
 from plants.beam_block import BeamBlock, bank_arrays, bank_update
 from plants.beam_kernels import (
     cn_substeps,
@@ -82,6 +83,9 @@ def window_matmul(starts: np.ndarray, weights: np.ndarray, matrix: np.ndarray) -
     return sum(weights[:, k, None] * matrix[starts + k] for k in range(weights.shape[1]))
 
 
+EIGEN_MATRICES = 8  # N x N arrays the modal decomposition holds at once (eigh, shapes, rows)
+
+
 @register
 class FiniteDifferenceBeam(BeamBlock):
     """Finite-difference PDE beam plant, every DOF kept, exact or CN in time; ports of modal_beam.
@@ -129,6 +133,12 @@ class FiniteDifferenceBeam(BeamBlock):
 
     def _exact_arrays(self, dt: float) -> dict[str, np.ndarray]:
         """Exact ZOH of the FD modes; nodal and slope rows of the modes for the outputs."""
+        nodes = self.n_intervals + 1
+        require(
+            EIGEN_MATRICES * nodes**2 * FLOAT_BYTES,
+            "n_intervals",
+            f"the exact integrator's {nodes} x {nodes} mode matrices",
+        )
         zoh = fd_modal_zoh(self.beam_parameters(self.n_intervals), self.n_intervals, dt)
         nodes, shapes = zoh.modes.r, zoh.modes.shapes
         rows = {

@@ -33,7 +33,9 @@ class ModalBeam(BeamBlock):
     """
 
     type_name = "modal_beam"
-    n_modes = Param(5, "flexible modes kept", kind="integer", minimum=1, maximum=10**4)
+    # At most 1000: mode 1000 of the paper's beam is at 1e10 rad/s, and beyond it the exact ZOH
+    # of the stiffest modes loses its precision in double arithmetic.
+    n_modes = Param(5, "flexible modes kept", kind="integer", minimum=1, maximum=1000)
 
     def n_states(self) -> int:
         return 2 + 2 * self.n_modes

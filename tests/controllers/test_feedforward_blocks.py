@@ -288,7 +288,7 @@ def test_inputs_must_come_from_setpoint_and_poi_blocks() -> None:
     assert error.value.key == "ff.poi"
 
 
-NEAR_GAP = 3e-4  # r_p peaks 0.3 mm short of the zero of C: 1/sqrt(m C) outruns RK4
+NEAR_GAP = 3e-4  # r_p peaks 0.3 mm short of the zero of C: 1/sqrt(m C) reaches 1.5e5 rad/s
 
 
 def near_system(divergence_ratio: float) -> System:
@@ -301,17 +301,50 @@ def near_system(divergence_ratio: float) -> System:
     return d.build(Ts=TS, t_end=T_END)
 
 
-def test_diverging_inverse_stops_the_run_naming_its_force() -> None:
-    """Near C = 0 the ringing outruns RK4: the guard stops the run at |u| > 100 m max|a_d|
-    (the output turns NaN while the state is finite); without it the run ends in garbage."""
+def test_compliance_inverse_near_its_singularity_gets_the_substeps_it_needs() -> None:
+    """At the POI's peak C' = 0, so eq. 6's eigenvalues are +-i omega, omega^2 = (1 + m C'')/(m C):
+    1.5e5 rad/s there. RK4 is stable to h omega = 2 sqrt 2 on the imaginary axis; with the
+    margin 1.25 that takes ceil(1.25 Ts omega / 2 sqrt 2) = 7 substeps, which the build chooses
+    and says. 4 substeps diverged (the guard stopped the run at 0.07 s); 7 keep u bounded."""
+    r0 = (brentq(eq22, 0.3, 0.35, xtol=1e-15) - NEAR_GAP) / 2
+    r_peak, rdd_peak = 2 * r0, -r0 * W**2
+    C, C_r = eq22(r_peak), 1e-6 * (-(10 / 6) * r_peak**3 + 3 * r_peak**2 - (9 / 5) * r_peak)
+    omega = math.sqrt((1 + M * C_r * rdd_peak) / (M * C))
+    expected = math.ceil(1.25 * TS * omega / (2 * math.sqrt(2)))
+    assert expected == 7
+    with pytest.warns(UserWarning, match=rf"ff: {expected} RK4 substeps per sample"):
+        system = near_system(100.0)
+    assert system.blocks["ff"].chosen_substeps == expected
+    u = system.run(t_end=T_END)["ff.u"]
+    assert np.all(np.abs(u) <= 1.1 * M * 5.0)  # m max|a_d| and small terms: nothing runs away
+
+
+def paper_system(feedforward: object) -> System:
+    """One feedforward block on the paper's setpoint and POI."""
+    d = Diagram("paper_ff")
+    d.add("sp", Setpoint())
+    d.add("poi", PoiCosine())
+    wire(d, "ff", feedforward)
+    return d.build(Ts=TS, t_end=T_END)
+
+
+def test_guard_stops_the_run_naming_the_force() -> None:
+    """A force beyond divergence_ratio m max|a_d| is written as NaN, which stops the run naming
+    ff.u with the samples before it kept: at 0.5, at the first sample where m a_d(t_k + Ts/2)
+    passes 0.5 m a_max (u differs from m a_d by 1e-3 of a sample's change), and of u unguarded."""
+    guarded, unguarded = (
+        paper_system(ResonantFeedforward(divergence_ratio=ratio)) for ratio in (0.5, 1e200)
+    )
     with pytest.raises(SimulationError, match=r"non-finite output ff\.u") as error:
-        near_system(100.0).run(t_end=T_END)
+        guarded.run(t_end=T_END)
     assert error.value.key == "ff.u"
     kept = error.value.results["ff.u"]
-    assert 0.07 < kept.size * TS < 0.08  # stopped as r_p nears its peak at 0.08 s
-    assert np.all(np.abs(kept) <= 100.0 * M * 5.0)
-    unguarded = near_system(1e200).run(t_end=T_END)["ff.u"]
-    assert np.abs(unguarded).max() > 1e30
+    free = unguarded.run(t_end=T_END)["ff.u"]
+    assert kept.size == np.flatnonzero(np.abs(free) > 0.5 * M * 5.0)[0]
+    np.testing.assert_array_equal(kept, free[: kept.size])
+    t = np.arange(T_END / TS) * TS
+    crossing = np.flatnonzero(M * reference(t + TS / 2)[2] > 0.5 * M * 5.0)[0]
+    assert kept.size == crossing
 
 
 @pytest.mark.parametrize(

@@ -268,11 +268,11 @@ def test_too_few_substeps_warn_at_build() -> None:
     [
         (ModalBeam, {"n_modes": 0}, "n_modes", ">= 1"),
         (ModalBeam, {"sensors": [0.0, 0.7]}, "sensors", r"on the beam \[0, 0.6\]"),
-        (ModalBeam, {"sensors": []}, "sensors", "one or more"),
+        (ModalBeam, {"sensors": []}, "sensors", "must not be empty"),
         (ModalBeam, {"L": 0.5}, "sensors", r"\[0, 0.5\]"),
         (ModalBeam, {"E": 0.0}, "E", "> 0"),
         (ModalBeam, {"damping": "viscous"}, "damping", "must be one of"),
-        (ModalBeam, {"damping": "ratios", "damping_ratios": []}, "damping_ratios", "at least"),
+        (ModalBeam, {"damping": "ratios", "damping_ratios": []}, "damping_ratios", "not be empty"),
         (ModalBeam, {"display_points": 1}, "display_points", ">= 2"),
         (FiniteDifferenceBeam, {"n_intervals": 3}, "n_intervals", ">= 4"),
         (FiniteDifferenceBeam, {"substeps": 0}, "substeps", ">= 1"),
