@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -10,7 +11,7 @@ from typing import TYPE_CHECKING
 
 from blocks import Block, LtvffError, SimulationError, Spec, block_types
 from ltvff.metrics import METRIC_KEYS
-from ltvff.study import load_scenario
+from ltvff.study import check_scenario, load_scenario
 
 if TYPE_CHECKING:
     from ltvff.sweep import SweepPlan
@@ -138,14 +139,17 @@ def command_sweep(args: argparse.Namespace) -> int:
 
 
 def command_check(args: argparse.Namespace) -> int:
-    """Validate a spec (building it without compiling) and say what it contains."""
+    """Validate a spec as run, compare and sweep do before running (building without
+    compiling, running nothing) and say what was checked."""
     spec = load_scenario(args.spec, args.set)
-    spec.sim()
-    system = spec.build(mode="python")
-    print(
-        f"{args.spec}: ok, {len(system.blocks)} blocks, {len(system.signals)} signals, "
-        f"Ts = {system.Ts:g} s"
-    )
+    lines = check_scenario(spec)
+    if "sweep" in spec.data:
+        from ltvff.sweep.job import check_sweep
+
+        lines.append(check_sweep(spec))
+    print(f"{spec.source}: ok, {lines[0]}")
+    for line in lines[1:]:
+        print(f"  {line}")
     return EXIT_OK
 
 
@@ -183,12 +187,12 @@ def parser() -> argparse.ArgumentParser:
     )
     commands = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    def with_spec(sub: argparse.ArgumentParser, optional: bool) -> None:
+    def with_spec(sub: argparse.ArgumentParser) -> None:
         sub.add_argument(
             "spec",
-            nargs="?" if optional else None,
+            nargs="?",
             metavar="SPEC",
-            help="TOML spec file" + (" (default: the shipped scenario)" if optional else ""),
+            help="TOML spec file, or the name of a shipped scenario (default: paper)",
         )
         sub.add_argument(
             "--set",
@@ -206,7 +210,7 @@ def parser() -> argparse.ArgumentParser:
         )
 
     run = commands.add_parser("run", help="run one diagram and write its results")
-    with_spec(run, optional=True)
+    with_spec(run)
     run.add_argument("--out", metavar="DIR", help="output folder (default out/<scenario>)")
     run.add_argument("--no-rerun", action="store_true", help="write no rerun recording")
     viewer = run.add_mutually_exclusive_group()
@@ -216,13 +220,13 @@ def parser() -> argparse.ArgumentParser:
     run.set_defaults(handler=command_run)
 
     compare = commands.add_parser("compare", help="run and compare every variant of a spec")
-    with_spec(compare, optional=True)
+    with_spec(compare)
     compare.add_argument("--out", metavar="DIR", help="output folder (default out/<scenario>)")
     add_python(compare)
     compare.set_defaults(handler=command_compare)
 
     sweep = commands.add_parser("sweep", help="run a diagram over a grid or random parameters")
-    with_spec(sweep, optional=True)
+    with_spec(sweep)
     sweep.add_argument(
         "--grid",
         action="append",
@@ -265,7 +269,7 @@ def parser() -> argparse.ArgumentParser:
     sweep.set_defaults(handler=command_sweep)
 
     check = commands.add_parser("check", help="validate a spec without running it")
-    with_spec(check, optional=False)
+    with_spec(check)
     check.set_defaults(handler=command_check)
 
     listing = commands.add_parser("blocks", help="list block types, parameters and ports")
@@ -277,6 +281,7 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
     args = parser().parse_args(argv)
+    os.environ.setdefault("RUST_LOG", "off")  # rerun's log lines: its failures are reported here
     try:
         return args.handler(args)
     except SimulationError as exc:
@@ -289,7 +294,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("ltvff: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except OSError as exc:  # a file that cannot be read or written (disk full, permissions)
-        print(f"ltvff: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"ltvff: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
 
 

@@ -10,15 +10,29 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from blocks import Logger, Results, SimulationError, Spec, System
+from blocks import Logger, LtvffError, Results, SimulationError, Spec, System
 from blocks.files import write_text_atomic
+from blocks.sampling import spec_samples
 from ltvff import figures
 from ltvff.metrics import comparison_document, error_metrics, metrics_document, write_json
-from ltvff.study import StudySettings, logged, plant_block, scan_interval, study_settings, variants
+from ltvff.study import (
+    StudySettings,
+    check_run,
+    check_study,
+    logged,
+    override_lines,
+    override_notes,
+    plant_block,
+    study_settings,
+    variants,
+)
+
+if TYPE_CHECKING:
+    from ltvff.recording import RerunRecording
 
 BODE_POSITIONS = (0.0, 0.1, 0.2, 0.3)
 METRIC_HEADINGS = (
@@ -48,15 +62,14 @@ def measure(
     mode: str = "compiled",
     loggers: Callable[[System], list[Logger]] | None = None,
 ) -> Outcome:
-    """Build, run and measure one spec; a numerical stop is an outcome, not an exception."""
+    """Build, run and measure one spec for its sim.t_end (refused before the build when it is
+    missing or too many samples); a numerical stop is an outcome, not an exception."""
+    samples = spec_samples(spec.sim())
     system = spec.build(mode=mode)
-    sim = spec.sim()
     studied = "study" in spec.data  # a plain diagram has no error signal to measure
-    outcome = Outcome(system=system, scan=scan_interval(settings, system) if studied else None)
+    outcome = Outcome(system=system, scan=check_study(settings, system) if studied else None)
     try:
-        outcome.results = system.run(
-            t_end=sim.get("t_end", system.Ts), loggers=loggers(system) if loggers else []
-        )
+        outcome.results = system.run(samples=samples, loggers=loggers(system) if loggers else [])
     except SimulationError as exc:
         outcome.results, outcome.error = exc.results, str(exc)
         return outcome
@@ -68,9 +81,10 @@ def measure(
 
 
 def _recording(
-    settings: StudySettings, path: Path | None, spawn: bool, connect: str | None
+    settings: StudySettings, path: Path, made: list[RerunRecording]
 ) -> Callable[[System], list[Logger]]:
-    """The loggers of `ltvff run`: a rerun recording with the beam view when there is a plant."""
+    """The loggers of `ltvff run`: a rerun recording to `path` with the beam view when there is
+    a plant, kept in `made` so that it can be shown to a viewer once every file is written."""
 
     def make(system: System) -> list[Logger]:
         from ltvff.recording import BeamPoints, BeamView, RerunRecording
@@ -90,7 +104,8 @@ def _recording(
                     BeamPoints(f"{name}.y_sensors", plant.sensors, "sensors"),
                 ),
             )
-        return [RerunRecording(path, beam=beam, spawn=spawn, connect=connect)]
+        made.append(RerunRecording(path, beam=beam))
+        return made[-1:]
 
     return make
 
@@ -104,20 +119,60 @@ def run_job(
     connect: str | None = None,
 ) -> Outcome:
     """`ltvff run`: results.npz, recording.rrd, and for a spec with a [study] metrics.json and
-    the figures, in `out`."""
+    the figures, in `out`; then the recording sent to a viewer, spawned or the one at
+    `connect`, when asked: every file is written before a viewer is contacted."""
     settings = study_settings(spec)
-    recording = out / "recording.rrd" if rerun and not (spawn or connect) else None
-    loggers = _recording(settings, recording, spawn, connect) if rerun or spawn or connect else None
+    viewer = spawn or connect is not None
+    if viewer:
+        _check_viewer(rerun, spawn, connect)
+    made: list[RerunRecording] = []
+    loggers = _recording(settings, out / "recording.rrd", made) if rerun else None
     outcome = measure(spec, settings, mode, loggers)
     results = outcome.results
     assert results is not None and outcome.system is not None
     outcome.files.append(results.save(out / "results.npz"))
-    if recording is not None:
-        outcome.files.append(recording)
+    outcome.files += [recording.path for recording in made if recording.path is not None]
     if outcome.error is not None:
         raise SimulationError(outcome.error, results=results)
-    if outcome.metrics is None or outcome.scan is None:
-        return outcome
+    if outcome.metrics is not None and outcome.scan is not None:
+        _write_study(spec, settings, outcome, out)
+    if viewer:
+        _show(made[0], spawn, connect, out)
+    return outcome
+
+
+def _check_viewer(rerun: bool, spawn: bool, connect: str | None) -> None:
+    """Refuse, before the run, a viewer that cannot be had: no recording to send it, no display
+    to spawn it on, a URL rerun does not accept."""
+    from ltvff.recording import check_display, viewer_url
+
+    if not rerun:
+        raise LtvffError(
+            "a viewer is sent the run's recording, which --no-rerun leaves out: drop one",
+            "--no-rerun",
+        )
+    try:
+        viewer_url(spawn, connect)
+        if spawn:
+            check_display()
+    except LtvffError as exc:
+        raise LtvffError(exc.message, f"--{exc.key}") from None
+
+
+def _show(recording: RerunRecording, spawn: bool, connect: str | None, out: Path) -> None:
+    """Send the written recording to the viewer; a viewer not reached is an error that says
+    where the files are."""
+    try:
+        recording.show(spawn=spawn, connect=connect)
+    except LtvffError as exc:
+        raise LtvffError(f"{exc.message}; the results are in {out}", f"--{exc.key}") from None
+
+
+def _write_study(spec: Spec, settings: StudySettings, outcome: Outcome, out: Path) -> None:
+    """metrics.json and the figures of a study's run."""
+    results = outcome.results
+    assert results is not None and outcome.system is not None and outcome.metrics is not None
+    assert outcome.scan is not None
     document = metrics_document(
         spec.name,
         results.samples,
@@ -128,7 +183,6 @@ def run_job(
     )
     outcome.files.append(write_json(out / "metrics.json", document))
     outcome.files += _run_figures(settings, outcome, out)
-    return outcome
 
 
 def _run_figures(settings: StudySettings, outcome: Outcome, out: Path) -> list[Path]:
@@ -159,12 +213,15 @@ def _run_figures(settings: StudySettings, outcome: Outcome, out: Path) -> list[P
 def compare_job(
     spec: Spec, out: Path, mode: str = "compiled", report: Callable[[str], None] = print
 ) -> dict[str, Any]:
-    """`ltvff compare`: every variant run and measured; comparison.json, .md and figures."""
-    settings = study_settings(spec)
+    """`ltvff compare`: every variant checked first (check_run), then run and measured;
+    comparison.json, .md and figures, with what each override was applied to."""
+    found = variants(spec)
+    for variant in found.values():
+        check_run(variant)
     outcomes: dict[str, Outcome] = {}
-    for name, variant in variants(spec).items():
+    for name, variant in found.items():
         report(f"{name}: running")
-        outcomes[name] = measure(variant, settings, mode)
+        outcomes[name] = measure(variant.spec, study_settings(variant.spec), mode)
     done = {name: o for name, o in outcomes.items() if o.metrics is not None}
     if not done:
         raise SimulationError(
@@ -188,16 +245,19 @@ def compare_job(
     failed = {name: o.error for name, o in outcomes.items() if o.metrics is None}
     if failed:
         document["failed"] = failed
+    if spec.overrides:
+        document["overrides"] = override_notes(spec.overrides, found)
     write_json(out / "comparison.json", document)
     table = comparison_table(document)
     write_text_atomic(out / "comparison.md", table)
     report(table)
-    _compare_figures(settings, done, out)
+    _compare_figures(study_settings(spec), done, out)
     return document
 
 
 def comparison_table(document: dict[str, Any]) -> str:
-    """The comparison as a Markdown table in nanometres, failures listed after it."""
+    """The comparison as a Markdown table in nanometres; after it the failures, and what each
+    override was applied to."""
     head = "| variant | " + " | ".join(title for _, title in METRIC_HEADINGS) + " |"
     rule = "|---|" + "---:|" * len(METRIC_HEADINGS)
     rows = [
@@ -215,8 +275,9 @@ def comparison_table(document: dict[str, Any]) -> str:
         rule,
         *rows,
     ]
-    lines += [f"- {name} failed: {error}" for name, error in document.get("failed", {}).items()]
-    return "\n".join(lines) + "\n"
+    notes = [f"- {name} failed: {error}" for name, error in document.get("failed", {}).items()]
+    notes += override_lines(document.get("overrides", []))
+    return "\n".join([*lines, *([""] if notes else []), *notes]) + "\n"
 
 
 def _compare_figures(settings: StudySettings, done: dict[str, Outcome], out: Path) -> None:

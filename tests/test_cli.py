@@ -86,3 +86,58 @@ def test_an_output_folder_that_cannot_be_made_is_refused_before_running(command,
     error = capsys.readouterr().err
     assert error.startswith("ltvff: error: --out: cannot create the output folder")
     assert "Traceback" not in error
+
+
+def test_check_names_what_it_checked_and_takes_shipped_names(capsys):
+    assert main(["check"]) == EXIT_OK
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].endswith("ok, 8 blocks, 12 signals (9 logged), Ts = 0.0001 s, t_end = 0.34 s")
+    assert out[1].startswith("  study: scanning interval [0.05, 0.25] s, T_w = 0.01 s; reads err.y")
+    assert out[2].startswith("  variants: none, acc, snap_lti,") and len(out) == 3
+    assert main(["check", "stage_demo"]) == EXIT_OK
+    assert "stage_demo.toml: ok, 4 blocks" in capsys.readouterr().out
+    assert main(["check", "--set", "blocks.ff.omega_s=2500"]) == EXIT_OK
+    assert "--set blocks.ff.omega_s=2500 not applied to: none (" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("override", "named"),
+    [
+        ("study.T_w=-1", "study.T_w: must be a positive number"),
+        ("study.T_w=0.5", "study.T_w: the window T_w = 0.5 s is longer than the run"),
+        ("study.T_w=0.3", "study.T_w: the window T_w = 0.3 s is longer than the scanning"),
+        ("study.T_w=1.5e-4", "study.T_w: must be a positive multiple of Ts"),
+        ("study.scan_interval=[0.1, 0.5]", "study.scan_interval: the scanning interval [0.1, 0.5]"),
+        ("sim.t_end=0.2", "sim.t_end: the scanning interval [0.05, 0.25] s does not lie inside"),
+        ("study.error=nope.y", "study.error: no signal 'nope.y'"),
+        ('sim.log=["err.y", "setpoint.ref", "poi.r_p"]', "sim.log: study.feedforward reads 'ff.u'"),
+        ("variants.acc.blocks.ff.type=nope", "variants.acc.blocks.ff.type: unknown block type"),
+        ("blocks.ff.omega_sx=1", "blocks.ff.omega_sx: unknown parameter 'omega_sx'"),
+    ],
+)
+def test_check_refuses_what_run_compare_or_sweep_would(override, named, capsys):
+    assert main(["check", "--set", override]) == EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert err.startswith(f"ltvff: error: {named}") and "Traceback" not in err
+
+
+def test_check_shipped_names_unknown(capsys):
+    assert main(["check", "papr"]) == EXIT_BAD_INPUT
+    assert "ltvff: error: papr: no such spec file, nor a shipped scenario of that name; " in (
+        capsys.readouterr().err
+    )
+
+
+def test_compare_keys_a_variants_mistake_under_it_before_running(tmp_path, capsys):
+    args = ["compare", "--set", "variants.snap_ltv.blocks.ff.type=nope", "--out", str(tmp_path)]
+    assert main(args) == EXIT_BAD_INPUT
+    captured = capsys.readouterr()
+    assert captured.err.startswith("ltvff: error: variants.snap_ltv.blocks.ff.type: unknown")
+    assert "running" not in captured.out  # no variant ran: the check comes first
+
+
+def test_run_refuses_a_study_signal_left_out_of_the_log_before_running(tmp_path, capsys):
+    logged = 'sim.log=["ff.u", "setpoint.ref", "poi.r_p"]'
+    assert main(["run", *SHORT, "--set", logged, "--out", str(tmp_path)]) == EXIT_BAD_INPUT
+    assert capsys.readouterr().err.startswith("ltvff: error: sim.log: study.error reads 'err.y'")
+    assert not (tmp_path / "results.npz").exists()

@@ -2,14 +2,21 @@
 
 from __future__ import annotations
 
+import errno
 import os
+import shutil
+import socket
+import sys
 import uuid
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
+from urllib.parse import urlsplit
 
 import numpy as np
 import rerun as rr
+import rerun.blueprint as rrb
+from rerun.chunk import RrdReader
 
 from blocks import LtvffError
 from blocks.files import publish, temporary_beside
@@ -28,6 +35,48 @@ from .layout import (
 
 if TYPE_CHECKING:
     from blocks import System
+
+FLUSH_TIMEOUT_S = 60.0  # a sink that cannot take the data (a full disk, no viewer) fails, not hangs
+CONNECT_TIMEOUT_S = 5.0
+FULL_DISK_BYTES = 2**20  # free space below which a failed file sink is a full disk
+
+
+def viewer_url(spawn: bool, connect: str | None, spawn_port: int = 9876) -> str | None:
+    """The gRPC URL of the viewer asked for (a spawned one listens on localhost), or None;
+    a URL rerun does not accept is refused."""
+    if spawn and connect is not None:
+        raise LtvffError("give spawn=True or connect=URL, not both", "connect")
+    url = f"rerun+http://127.0.0.1:{spawn_port}/proxy" if spawn else connect
+    if url is not None:
+        try:
+            rr.GrpcSink(url)
+        except RuntimeError as exc:
+            raise LtvffError(f"{exc}; e.g. rerun+http://127.0.0.1:9876/proxy", "connect") from None
+    return url
+
+
+def check_display() -> None:
+    """Refuse to spawn a viewer where no window can open: outside macOS and Windows a window
+    needs X11 or Wayland, named by the environment."""
+    if sys.platform in ("darwin", "win32"):
+        return
+    if not any(os.environ.get(name) for name in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET")):
+        raise LtvffError(
+            "no display to open a rerun viewer on (DISPLAY and WAYLAND_DISPLAY are unset); "
+            "open the recording with `rerun FILE` where there is one",
+            "spawn",
+        )
+
+
+def _check_listening(url: str, key: str) -> None:
+    """Refuse a viewer URL nothing listens at (a quick TCP connect, before rerun's gRPC client
+    retries for seconds)."""
+    parts = urlsplit(url)
+    port = parts.port or (80 if parts.scheme == "rerun+http" else 443)
+    try:
+        socket.create_connection((parts.hostname, port), timeout=CONNECT_TIMEOUT_S).close()
+    except OSError as exc:
+        raise LtvffError(f"no rerun viewer at {url} ({exc.strerror or exc})", key) from None
 
 
 class RerunRecording:
@@ -52,15 +101,13 @@ class RerunRecording:
         spawn_port: int = 9876,
         application_id: str = "ltvff",
     ) -> None:
-        if spawn and connect is not None:
-            raise LtvffError("give spawn=True or connect=URL, not both", "connect")
-        if path is None and not spawn and connect is None:
+        self.url = viewer_url(spawn, connect, spawn_port)
+        if path is None and self.url is None:
             raise LtvffError("give a path, spawn=True or connect=URL", "path")
         self.path = None if path is None else Path(path)
         self.signals = None if signals is None else tuple(signals)
         self.beam = beam
         self.panels = None if panels is None else {t: tuple(s) for t, s in panels.items()}
-        self.url = f"rerun+http://127.0.0.1:{spawn_port}/proxy" if spawn else connect
         self.spawn_port = spawn_port if spawn else None
         self.application_id = application_id
         self._used = False
@@ -68,6 +115,8 @@ class RerunRecording:
         self._partial: Path | None = None
         self._series: tuple[str, ...] = ()
         self._drawing: BeamDrawing | None = None
+        self._layout: rrb.Blueprint | None = None
+        self._recording_id = str(uuid.uuid4())
 
     def start(self, system: System, samples: int) -> None:
         """Check the configuration against the run, open the stream, log styles and layout."""
@@ -86,24 +135,40 @@ class RerunRecording:
             for title, shown in wanted.items()
         }
         drawing = None if self.beam is None else self.beam.drawing(widths, system.Ts)
-        stream = rr.RecordingStream(self.application_id, recording_id=uuid.uuid4())
+        stream = rr.RecordingStream(self.application_id, recording_id=self._recording_id)
         if not stream.is_enabled():
             raise LtvffError("rerun is disabled (the environment sets RERUN=off)")
-        stream.send_recording_name(system.name)
-        layout = blueprint(panels, drawing.views() if drawing else ())
+        self._stream, self._series, self._drawing = stream, series, drawing
+        try:
+            layout = blueprint(panels, drawing.views() if drawing else ())
+            self._open(stream, system.name, layout, widths)
+        except BaseException:
+            self._close()
+            self._discard()
+            raise
+
+    def _open(
+        self,
+        stream: rr.RecordingStream,
+        name: str,
+        layout: rrb.Blueprint,
+        widths: Mapping[str, int],
+    ) -> None:
+        """Attach the sinks and log what holds for the whole run: name, layout, styles."""
+        stream.send_recording_name(name)
         stream.set_sinks(*self._sinks(stream), default_blueprint=layout)
+        self._layout = layout
         first = 0
-        for name in series:
-            names = series_names(name, widths[name])
+        for signal in self._series:
+            names = series_names(signal, widths[signal])
             log_static(
                 stream,
-                signal_path(name),
+                signal_path(signal),
                 rr.SeriesLines(names=names, colors=colours(first, len(names))),
             )
             first += len(names)
-        if drawing is not None:
-            drawing.setup(stream)
-        self._stream, self._series, self._drawing = stream, series, drawing
+        if self._drawing is not None:
+            self._drawing.setup(stream)
 
     @staticmethod
     def _chosen(names: Sequence[str], known: Mapping[str, object], key: str) -> tuple[str, ...]:
@@ -140,12 +205,72 @@ class RerunRecording:
             self._drawing.chunk(self._stream, t, signals)
 
     def finish(self) -> None:
-        """Flush, close the sinks and move the .rrd into place (also after a failed run)."""
+        """Flush, close the sinks and move the .rrd into place (also after a failed run). A sink
+        that cannot take the data is an error naming the file (a full disk) or the viewer, and
+        leaves no partial file behind."""
         if self._stream is None:
             return
-        self._stream.flush()
-        rr.disconnect(recording=self._stream)
-        self._stream = None
-        if self._partial is not None and self.path is not None:
-            publish(self._partial, self.path)
+        failure = self._close()
+        try:
+            if failure is not None:
+                raise failure
+            if self._partial is not None and self.path is not None:
+                publish(self._partial, self.path)
+        finally:
+            self._discard()
+
+    def _close(self) -> Exception | None:
+        """Flush and disconnect the stream: None, or the error of the sink that failed."""
+        stream, self._stream = self._stream, None
+        if stream is None:
+            return None
+        try:
+            stream.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except RuntimeError as exc:
+            return self._failure(str(exc))
+        finally:
+            rr.disconnect(recording=stream)
+        return None
+
+    def _failure(self, reason: str) -> Exception:
+        """What a failed flush means: the viewer unreachable (rerun's gRPC client says so), or
+        the file not written: a full disk when its folder has no room left."""
+        if self.path is None or "grpc" in reason.lower():
+            key = "connect" if self.spawn_port is None else "spawn"
+            return LtvffError(f"no rerun viewer took the recording at {self.url} ({reason})", key)
+        if shutil.disk_usage(self.path.parent).free < FULL_DISK_BYTES:
+            return OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self.path))
+        return OSError(errno.EIO, f"rerun could not write the recording ({reason})", str(self.path))
+
+    def _discard(self) -> None:
+        """Remove the partial file, if still there (a recording that failed)."""
+        if self._partial is not None:
+            self._partial.unlink(missing_ok=True)
             self._partial = None
+
+    def show(
+        self, *, spawn: bool = False, connect: str | None = None, spawn_port: int = 9876
+    ) -> None:
+        """Send the finished recording's file to a rerun viewer: one started now (spawn) or the
+        running one at `connect`; for callers that write their other files first. A viewer that
+        cannot be reached is an LtvffError naming it ('spawn' or 'connect')."""
+        if self.path is None or self._layout is None or self._stream is not None:
+            raise LtvffError("show() sends a finished recording's file: give it a path", "path")
+        url = viewer_url(spawn, connect, spawn_port)
+        if url is None:
+            raise LtvffError("give spawn=True or connect=URL", "connect")
+        key = "spawn" if spawn else "connect"
+        if spawn:
+            check_display()
+        stream = rr.RecordingStream(self.application_id, recording_id=self._recording_id)
+        try:
+            if spawn:
+                stream.spawn(port=spawn_port, connect=False)
+            _check_listening(url, key)
+            stream.set_sinks(rr.GrpcSink(url), default_blueprint=self._layout)
+            rr.send_chunks(RrdReader(self.path).stream(), recording=stream)
+            stream.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except RuntimeError as exc:
+            raise LtvffError(f"no rerun viewer took the recording at {url} ({exc})", key) from None
+        finally:
+            rr.disconnect(recording=stream)

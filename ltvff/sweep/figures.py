@@ -1,7 +1,8 @@
 """The figure of a sweep: the metric against a 1-D grid (a line per variant; with random
 draws, their median and range), a heat map over a 2-D grid (a panel per variant), the metric
 against each key of a random sweep, or a bar per variant. Failed runs leave gaps (grey cells
-in a heat map)."""
+in a heat map). A variant that does not take a swept key (its rows have no value there) is
+the reference over it: a dashed horizontal line across that axis, a uniform heat map."""
 
 from __future__ import annotations
 
@@ -47,6 +48,17 @@ def _metric(rows: list[dict[str, Any]], metric: str) -> float:
     return float(np.median(values)) if values else math.nan
 
 
+def _at(rows: list[dict[str, Any]], key: str, value: Any) -> list[dict[str, Any]]:
+    """The rows at `value` of `key`, with the rows that set no value there (a reference run
+    stands for every value of a key its variant does not take)."""
+    return [row for row in rows if row.get(key) is None or row[key] == value]
+
+
+def _reference(rows: list[dict[str, Any]], key: str) -> bool:
+    """Whether these rows (one variant's) set no value of `key`."""
+    return all(row.get(key) is None for row in rows)
+
+
 def _by_variant(result: SweepResult) -> dict[str | None, list[dict[str, Any]]]:
     groups: dict[str | None, list[dict[str, Any]]] = {}
     for row in result.rows:
@@ -76,8 +88,14 @@ def _line(result: SweepResult) -> Figure:
     ax = figure.add_subplot()
     x = _x_positions(ax, axis.values, axis.key)
     for variant, rows in _by_variant(result).items():
-        at = [[r for r in rows if r[axis.key] == v] for v in axis.values]
-        (line,) = ax.plot(x, [_metric(r, metric) for r in at], "o-", label=variant or metric)
+        at = [_at(rows, axis.key, v) for v in axis.values]
+        reference = _reference(rows, axis.key)
+        (line,) = ax.plot(
+            x,
+            [_metric(r, metric) for r in at],
+            "--" if reference else "o-",
+            label=f"{variant or metric}{' (reference)' if reference else ''}",
+        )
         if plan.random:
             values = [_finished(r, metric) for r in at]
             low = [min(v) if v else math.nan for v in values]
@@ -102,10 +120,7 @@ def _heat_map(result: SweepResult) -> Figure:
     for variant, rows in groups.items():
         tables[variant] = np.array(
             [
-                [
-                    _metric([r for r in rows if r[first.key] == a and r[second.key] == b], metric)
-                    for a in first.values
-                ]
+                [_metric(_at(_at(rows, first.key, a), second.key, b), metric) for a in first.values]
                 for b in second.values
             ]
         )
@@ -157,12 +172,17 @@ def _scatter(result: SweepResult) -> Figure:
     figure = Figure(figsize=(4.2 * len(axes) + 1, 4), layout="constrained")
     for i, axis in enumerate(axes):
         ax = figure.add_subplot(1, len(axes), i + 1, sharey=figure.axes[0] if i else None)
-        for variant, rows in _by_variant(result).items():
+        for n, (variant, rows) in enumerate(_by_variant(result).items()):
+            if _reference(rows, axis.key):  # its median over the draws of its other keys
+                label = f"{variant} (reference)"
+                ax.axhline(_metric(rows, metric), ls="--", color=f"C{n}", label=label)
+                continue
             done = [r for r in rows if r["status"] == "ok"]
             ax.plot(
                 [r[axis.key] for r in done],
                 [r[metric] * NM for r in done],
                 ".",
+                color=f"C{n}",
                 label=variant or metric,
             )
         ax.set_xscale("log" if axis.log else "linear")

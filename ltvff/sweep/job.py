@@ -9,16 +9,27 @@ import math
 import time
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from blocks import BuildError, Spec
+from blocks import BuildError, LtvffError, Spec
+from ltvff.study import (
+    Variant,
+    check_study,
+    key_problem,
+    override_lines,
+    override_notes,
+    refusals_text,
+    refuse_untaken,
+    study_settings,
+)
 
+from .compose import sweep_plan
 from .executors import Executor, Processes
-from .keys import key_problem, numeric_key, value_problem
+from .keys import numeric_key, value_problem
 from .plan import PlannedRun, RandomAxis, SweepPlan
 from .progress import SweepProgress
 from .store import SweepStore, spec_digest
@@ -69,46 +80,88 @@ def columns(plan: SweepPlan, saved: bool = False) -> list[str]:
     return head + list(plan.keys) + list(OUTCOME_COLUMNS) + (["results"] if saved else [])
 
 
-def _bases(base: SweepBase, plan: SweepPlan) -> dict[str | None, Spec]:
-    """The spec of each variant the plan runs (the spec itself when none)."""
+def _swept(base: SweepBase, plan: SweepPlan) -> dict[str | None, Variant]:
+    """The variants the plan runs (the spec itself when none)."""
     return {name: base.variant(name) for name in plan.variants or (None,)}
 
 
-def check_plan(bases: Mapping[str | None, Spec], plan: SweepPlan) -> None:
-    """Every swept key settable, and every grid value and random bound accepted by its block,
-    in at least one of the swept specs; [study] present. Refused before anything runs."""
+def _untaken(
+    bases: Mapping[str | None, Spec], plan: SweepPlan
+) -> dict[str | None, tuple[str, ...]]:
+    """The swept keys each spec does not take; a key that none of them takes is refused,
+    saying why each refuses it."""
+    problems = {
+        name: {key: key_problem(spec, key) for key in plan.keys} for name, spec in bases.items()
+    }
+    for key in plan.keys:
+        if all(found[key] for found in problems.values()):
+            raise BuildError(
+                refusals_text({n: str(found[key]) for n, found in problems.items()}), key
+            )
+    return {name: tuple(k for k, why in found.items() if why) for name, found in problems.items()}
+
+
+def check_plan(bases: Mapping[str | None, Spec], plan: SweepPlan) -> SweepPlan:
+    """The plan fitted to the specs it runs (a spec whose blocks do not declare a swept key
+    runs once over it, as the reference) and checked before anything runs: [study] present,
+    every swept key taken by one spec at least, every grid value and random bound accepted by
+    every spec that takes its key."""
     if any("study" not in spec.data for spec in bases.values()):
         raise BuildError(STUDY_NEEDED, "study")
-    settable: dict[str, list[Spec]] = {}
-    for key in plan.keys:
-        problems = {name: key_problem(spec, key) for name, spec in bases.items()}
-        settable[key] = [bases[name] for name, problem in problems.items() if problem is None]
-        if not settable[key]:
-            raise BuildError(str(next(iter(problems.values()))), key)
+    untaken = _untaken(bases, plan)
     tried = [(a.key, v) for a in plan.grid for v in a.values]
     tried += [(a.key, _bound(a, v)) for a in plan.random for v in (a.low, a.high)]
     for key, value in tried:
-        refusals = [value_problem(base, key, value) for base in settable[key]]
-        if all(refusals):
-            raise BuildError(f"{value!r} is refused: {refusals[0]}", key)
+        for name, spec in bases.items():
+            why = None if key in untaken[name] else value_problem(spec, key, value)
+            if why is not None:
+                by = "" if name is None else f" by variant {name}"
+                raise BuildError(f"{value!r} is refused{by}: {why}", key)
+    return replace(plan, untaken={name: keys for name, keys in untaken.items() if keys})
+
+
+def _check_study(base: SweepBase, plan: SweepPlan) -> None:
+    """The study of each variant's first run checked on a build that does not compile (its
+    scanning interval and window, the signals it reads logged): a mistake there would fail
+    every run. A run whose values its blocks refuse is left to fail in its row."""
+    first: dict[str | None, PlannedRun] = {}
+    for run in plan.runs:
+        first.setdefault(run.variant, run)
+    for name, run in first.items():
+        spec = base.spec_for(run)
+        try:
+            system = spec.build(mode="python")
+        except LtvffError:
+            continue
+        try:
+            check_study(study_settings(spec), system)
+        except LtvffError as exc:
+            raise base.variant(name).error(exc) from None
+
+
+def fitted_plan(base: SweepBase, plan: SweepPlan) -> SweepPlan:
+    """The plan fitted to the variants it runs and checked as far as it can be before a run,
+    for `ltvff sweep` and `ltvff check` alike: the --set keys (the rule of
+    ltvff.study.variants, over the swept variants), the swept keys and values (check_plan),
+    and each variant's study (_check_study)."""
+    found = _swept(base, plan)
+    refuse_untaken(base.spec.overrides, found)
+    fitted = check_plan({name: variant.spec for name, variant in found.items()}, plan)
+    _check_study(base, fitted)
+    return fitted
 
 
 def _bound(axis: RandomAxis, value: float) -> float | int:
     return int(value) if axis.integer else value
 
 
-def _warm(
-    base: SweepBase,
-    bases: Mapping[str | None, Spec],
-    plan: SweepPlan,
-    runs: Sequence[PlannedRun],
-) -> None:
+def _warm(base: SweepBase, plan: SweepPlan, runs: Sequence[PlannedRun]) -> None:
     """Build here one run of each variant and each combination of structural values (block
     types, integers, choices), so that every loop is compiled once, before the workers start
     (local workers are forked from this process; Dask workers find it in the disk cache)."""
     structural = {
-        variant: [key for key in plan.keys if not numeric_key(spec, key)]
-        for variant, spec in bases.items()
+        variant: [k for k in plan.taken(variant) if not numeric_key(base.variant(variant).spec, k)]
+        for variant in plan.variants or (None,)
     }
     first: dict[tuple[Any, ...], PlannedRun] = {}
     for run in runs:
@@ -135,8 +188,10 @@ def run_sweep(
     started = time.perf_counter()
     saved = Path(out).resolve() / RESULTS_FOLDER if save_results else None
     base = SweepBase(spec, mode, saved)
-    bases = _bases(base, plan)
-    check_plan(bases, plan)
+    plan = fitted_plan(base, plan)
+    notes = override_notes(spec.overrides, _swept(base, plan))
+    for line in override_lines(note for note in notes if note["not_applied"]):
+        report(line)
     executor = executor or Processes()
     store = SweepStore(Path(out), columns(plan, save_results))
     finished = store.open(
@@ -146,6 +201,7 @@ def run_sweep(
             "mode": mode,
             "spec_digest": spec_digest(spec.data, mode),
             "plan": plan.describe(),
+            "overrides": notes,
             "spec": spec.data,
         },
         {run.key: run.index for run in plan.runs},
@@ -154,7 +210,7 @@ def run_sweep(
     resumed = len(plan.runs) - len(todo)
     if resumed:
         report(f"{resumed} of {len(plan.runs)} runs already finished in {out}: skipped")
-    _warm(base, bases, plan, todo)
+    _warm(base, plan, todo)
     meter = SweepProgress(len(todo), enabled=progress)
     try:
         if todo:
@@ -194,7 +250,7 @@ def _write_best(base: SweepBase, plan: SweepPlan, result: SweepResult) -> Path |
 
 def _values_text(row: dict[str, Any], plan: SweepPlan) -> str:
     shown = [f"variant={row['variant']}"] if plan.variants else []
-    shown += [f"{key}={_short(row[key])}" for key in plan.keys]
+    shown += [f"{key}={_short(row[key])}" for key in plan.keys if row.get(key) is not None]
     return ", ".join(shown)
 
 
@@ -231,3 +287,14 @@ def summary(result: SweepResult, n: int = BEST) -> str:
     if best:
         lines.append(f"the best run again, recorded: ltvff run {result.out / BEST_SPEC}")
     return "\n".join(lines)
+
+
+def check_sweep(spec: Spec) -> str:
+    """What `ltvff check` checks of a spec's [sweep]: its plan, fitted and checked as a sweep
+    does before its first run (fitted_plan), without compiling; a line saying what runs."""
+    plan = fitted_plan(SweepBase(spec, "python"), sweep_plan(spec))
+    references = [
+        f"{variant} is the reference over {', '.join(keys)} (not declared by its blocks)"
+        for variant, keys in plan.untaken.items()
+    ]
+    return "; ".join([f"sweep: {len(plan.runs)} runs checked", *references])

@@ -10,6 +10,13 @@ runs each named by a stable key (so a restarted sweep knows what it has done).
 The runs are variants x grid points x random draws; the same draws serve every grid point and
 variant (common random numbers: differences between them are not sampling noise).
 
+A variant whose blocks do not declare a swept key runs once over that key, as the reference:
+over the grid points and draws of the keys it takes only (one run if it takes none), its rows
+without a value for the others (empty in the tables; a horizontal line in the figure). A key
+that no swept variant declares, and a value refused by any variant that takes its key, are
+errors before anything runs. The plan learns what each variant takes from the specs
+(`job.check_plan`); the same run always has the same key, so a restarted sweep skips it.
+
 In a spec file:
 
     [sweep]
@@ -77,12 +84,14 @@ class RandomAxis:
 
 @dataclass(frozen=True)
 class PlannedRun:
-    """One run of a sweep: its position, its key, its variant and the values it sets."""
+    """One run of a sweep: its position, its key, its variant, the values it sets, and the
+    swept keys its variant does not take (its row has no value there)."""
 
     index: int
     variant: str | None
     values: Mapping[str, Any]
     key: str = ""
+    unset: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "key", run_key(self.variant, self.values))
@@ -90,7 +99,8 @@ class PlannedRun:
 
 @dataclass(frozen=True)
 class SweepPlan:
-    """The axes of a sweep and every run they make."""
+    """The axes of a sweep and every run they make; `untaken`: the swept keys each variant
+    does not take (it runs once over them, as the reference)."""
 
     grid: tuple[GridAxis, ...] = ()
     random: tuple[RandomAxis, ...] = ()
@@ -98,6 +108,7 @@ class SweepPlan:
     seed: int = 0
     variants: tuple[str, ...] = ()
     metric: str = DEFAULT_METRIC
+    untaken: Mapping[str | None, tuple[str, ...]] = field(default_factory=dict)
     runs: tuple[PlannedRun, ...] = field(default=(), init=False)
 
     def __post_init__(self) -> None:
@@ -108,42 +119,55 @@ class SweepPlan:
         """The swept spec keys, grid first."""
         return tuple(a.key for a in self.grid) + tuple(a.key for a in self.random)
 
+    def taken(self, variant: str | None) -> tuple[str, ...]:
+        """The swept keys `variant` takes, grid first."""
+        return tuple(key for key in self.keys if key not in self.untaken.get(variant, ()))
+
+    def _draws(self) -> list[dict[str, Any]]:
+        """The random draws, one dict per sample ([{}] without random axes)."""
+        if not self.random:
+            return [{}]
+        rng = np.random.default_rng(self.seed)
+        columns = {axis.key: axis.draw(rng, self.samples) for axis in self.random}
+        return [{k: column[i] for k, column in columns.items()} for i in range(self.samples)]
+
     def _make_runs(self) -> Iterable[PlannedRun]:
-        draws: list[dict[str, Any]] = [{}]
-        if self.random:
-            rng = np.random.default_rng(self.seed)
-            columns = {axis.key: axis.draw(rng, self.samples) for axis in self.random}
-            draws = [{k: column[i] for k, column in columns.items()} for i in range(self.samples)]
-        points = itertools.product(*(axis.values for axis in self.grid))
-        grid_keys = [axis.key for axis in self.grid]
-        combos = itertools.product(self.variants or (None,), list(points), draws)
-        for index, (variant, point, draw) in enumerate(combos):
-            yield PlannedRun(index, variant, {**dict(zip(grid_keys, point, strict=True)), **draw})
+        """Per variant, its grid points times the draws, over the keys it takes only; a run
+        that repeats one already planned (equal integer draws) is left out."""
+        draws = self._draws()
+        planned: set[str] = set()
+        for variant in self.variants or (None,):
+            taken = self.taken(variant)
+            unset = tuple(key for key in self.keys if key not in taken)
+            axes = [axis for axis in self.grid if axis.key in taken]
+            for point in itertools.product(*(axis.values for axis in axes)):
+                values = dict(zip((axis.key for axis in axes), point, strict=True))
+                for draw in draws:
+                    drawn = {k: v for k, v in draw.items() if k in taken}
+                    run = PlannedRun(len(planned), variant, {**values, **drawn}, unset=unset)
+                    if run.key not in planned:
+                        planned.add(run.key)
+                        yield run
 
     def describe(self) -> dict[str, Any]:
         """The plan as plain data, for sweep.json."""
         return {
             "grid": {axis.key: list(axis.values) for axis in self.grid},
             "random": {
-                axis.key: [
-                    axis.low,
-                    axis.high,
-                    "int"
-                    if axis.integer
-                    else "int"
-                    if axis.integer
-                    else "log"
-                    if axis.log
-                    else "linear",
-                ]
-                for axis in self.random
+                axis.key: [axis.low, axis.high, _distribution(axis)] for axis in self.random
             },
             "samples": self.samples,
             "seed": self.seed,
             "variants": list(self.variants),
+            "untaken": {str(variant): list(keys) for variant, keys in self.untaken.items()},
             "metric": self.metric,
             "runs": len(self.runs),
         }
+
+
+def _distribution(axis: RandomAxis) -> str:
+    """The distribution of a random axis, as a [sweep] table names it."""
+    return "int" if axis.integer else "log" if axis.log else "linear"
 
 
 def run_key(variant: str | None, values: Mapping[str, Any]) -> str:
@@ -183,6 +207,10 @@ def _spaced(key: str, low: float, high: float, n: int, log: bool) -> list[float]
         raise BuildError(
             f"LO:HI:N needs N >= 1 (and LO, HI > 0 for :log), got {low:g}:{high:g}:{n}",
             f"--grid {key}",
+        )
+    if n > MAX_RUNS:  # refused before the values are made: 1e9 of them fill the memory
+        raise BuildError(
+            f"{n} grid values is beyond a sweep's limit of {MAX_RUNS} runs", f"--grid {key}"
         )
     values = np.geomspace(low, high, n) if log else np.linspace(low, high, n)
     return [float(v) for v in values]

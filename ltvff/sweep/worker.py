@@ -17,7 +17,7 @@ from blocks import BuildError, LtvffError, Spec
 from blocks.spec import set_dotted
 from ltvff.jobs import measure
 from ltvff.metrics import METRIC_KEYS
-from ltvff.study import study_settings, variants
+from ltvff.study import Variant, base_variant, study_settings, variants
 
 from .plan import PlannedRun
 
@@ -31,14 +31,14 @@ class SweepBase:
     spec: Spec
     mode: str = "compiled"
     save_to: Path | None = None  # a folder for each run's results.npz, when wanted
-    _variants: dict[str | None, Spec] = field(default_factory=dict, repr=False)
+    _variants: dict[str | None, Variant] = field(default_factory=dict, repr=False)
 
-    def variant(self, name: str | None) -> Spec:
-        """The spec of variant `name` (None: the spec itself); every variant is resolved at
-        the first request, once per process."""
+    def variant(self, name: str | None) -> Variant:
+        """Variant `name` (None: the spec itself), overrides applied where it takes them;
+        every variant is resolved at the first request, once per process."""
         if name not in self._variants:
             declared = variants(self.spec) if name is not None else {}
-            self._variants.update({None: self.spec, **declared})
+            self._variants.update({None: base_variant(self.spec), **declared})
         if name not in self._variants:
             known = ", ".join(v for v in self._variants if v is not None)
             raise BuildError(f"no variant {name!r}; declared: {known}", "--variant")
@@ -46,11 +46,12 @@ class SweepBase:
 
     def spec_for(self, run: PlannedRun) -> Spec:
         """The run's spec: its variant (or the base) with the run's values set."""
-        base = self.variant(run.variant)
+        base = self.variant(run.variant).spec
         data = copy.deepcopy(base.data)
         for key, value in run.values.items():
             set_dotted(data, key, value)
-        return Spec(data, base.source, base.extra_sections)
+        overrides = (*base.overrides, *run.values.items())
+        return Spec(data, base.source, base.extra_sections, overrides)
 
     def __getstate__(self) -> dict[str, Any]:
         # workers resolve the variants themselves
@@ -84,9 +85,9 @@ OUTCOME_COLUMNS = tuple(_outcome("", ""))
 
 def empty_row(run: PlannedRun, status: str, error: str) -> dict[str, Any]:
     """A row without measurements; status: ok, failed (build or bug), diverged (numerical
-    stop) or lost (its worker died)."""
+    stop) or lost (its worker died). The swept keys the run does not set hold None."""
     identity = {"run": run.index, "key": run.key, "variant": run.variant}
-    return {**identity, **run.values, **_outcome(status, error)}
+    return {**identity, **dict.fromkeys(run.unset), **run.values, **_outcome(status, error)}
 
 
 def run_one(base: SweepBase, run: PlannedRun) -> dict[str, Any]:

@@ -45,7 +45,11 @@ def test_run_writes_every_file_with_the_schema(tmp_path):
 
 def test_compare_writes_the_table_and_the_figures(compared):
     out, document = compared
-    assert set(document) == HEADER | {"variants"}
+    assert set(document) == HEADER | {"variants", "overrides"}
+    assert document["overrides"] == [
+        {"set": "blocks.setpoint.distance=0.01", "not_applied": {}},
+        {"set": "sim.t_end=0.15", "not_applied": {}},
+    ]
     assert list(document["variants"]) == [
         "none",
         "acc",

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
-from blocks import BuildError
+from blocks import BuildError, Spec
 from ltvff.sweep import declared_sweep, make_plan, parse_grid, parse_random
+from ltvff.sweep.job import check_plan
 from ltvff.sweep.plan import run_key
 
 
@@ -170,3 +173,58 @@ def test_the_spec_sweep_with_the_callers_on_top() -> None:
     with pytest.raises(BuildError) as error:
         sweep_plan(spec)
     assert error.value.key == "sweep.variants"
+
+
+def test_a_variant_that_does_not_take_a_key_runs_once_over_it_with_the_same_keys() -> None:
+    """Its runs cover the keys it takes only (the same draws); the other runs keep their keys."""
+    grid, random = [parse_grid("a.x=1,2,3"), parse_grid("a.y=p,q")], [parse_random("a.z=0:1")]
+    full = make_plan(grid, random, samples=4, variants=["ref", "v"])
+    fitted = replace(full, untaken={"ref": ("a.x", "a.z")})
+    ref = [run for run in fitted.runs if run.variant == "ref"]
+    assert len(ref) == 2 and len(fitted.runs) == 2 + 3 * 2 * 4  # ref: one run per a.y value
+    assert [run.values for run in ref] == [{"a.y": "p"}, {"a.y": "q"}]
+    assert all(run.unset == ("a.x", "a.z") for run in ref)
+    assert [run.index for run in fitted.runs] == list(range(26))
+    kept = {run.key for run in full.runs if run.variant == "v"}
+    assert {run.key for run in fitted.runs if run.variant == "v"} == kept  # resumable as before
+    draws_only = replace(full, untaken={"ref": ("a.x", "a.y")})
+    z = [run.values["a.z"] for run in draws_only.runs if run.variant == "ref"]
+    assert z == [run.values["a.z"] for run in full.runs[:4]]  # the draws every variant sees
+    assert draws_only.describe()["untaken"] == {"ref": ["a.x", "a.y"]}
+
+
+def test_equal_integer_draws_are_one_run() -> None:
+    plan = make_plan([], [parse_random("a.n=3:4:int")], samples=10, seed=1)
+    assert sorted(run.values["a.n"] for run in plan.runs) == [3, 4]
+    assert len({run.key for run in plan.runs}) == len(plan.runs)
+
+
+def _spec(kind: str) -> Spec:
+    """A spec holding one block b of type `kind` (and a [study], as a sweep needs)."""
+    return Spec({"study": {}, "blocks": {"b": {"type": kind}}})
+
+
+def test_check_plan_fits_the_plan_to_what_each_variant_takes() -> None:
+    bases = {"gain": _spec("gain"), "saturation": _spec("saturation")}
+    plan = make_plan([parse_grid("blocks.b.lower=-1,-2")], variants=["gain", "saturation"])
+    fitted = check_plan(bases, plan)
+    assert fitted.untaken == {"gain": ("blocks.b.lower",)}
+    assert [(run.variant, dict(run.values)) for run in fitted.runs] == [
+        ("gain", {}),
+        ("saturation", {"blocks.b.lower": -1}),
+        ("saturation", {"blocks.b.lower": -2}),
+    ]
+
+
+def test_a_value_refused_by_any_variant_that_takes_the_key_is_refused() -> None:
+    """width = 5000 suits a saturation (<= 1e6) but not a gain (<= 4096)."""
+    bases = {"saturation": _spec("saturation"), "gain": _spec("gain")}
+    plan = make_plan([parse_grid("blocks.b.width=2,5000")], variants=["saturation", "gain"])
+    with pytest.raises(
+        BuildError, match="5000 is refused by variant gain: must be an integer >= 1 and <= 4096"
+    ) as e:
+        check_plan(bases, plan)
+    assert e.value.key == "blocks.b.width"
+    nobody = make_plan([parse_grid("blocks.b.nope=1,2")], variants=["saturation", "gain"])
+    with pytest.raises(BuildError, match="no variant takes it: saturation: a saturation block"):
+        check_plan(bases, nobody)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -16,7 +17,7 @@ import pytest
 from blocks import BuildError, Results, Spec
 from ltvff.jobs import measure
 from ltvff.metrics import METRIC_KEYS
-from ltvff.study import SECTIONS, load_scenario, study_settings
+from ltvff.study import SECTIONS, load_scenario, packaged_scenario, study_settings
 from ltvff.sweep import (
     InProcess,
     Processes,
@@ -25,13 +26,15 @@ from ltvff.sweep import (
     make_plan,
     parse_grid,
     run_sweep,
+    sweep_plan,
 )
 from ltvff.sweep.figures import sweep_figure
-from ltvff.sweep.job import columns
+from ltvff.sweep.job import columns, fitted_plan
 from ltvff.sweep.plan import PlannedRun
 from ltvff.sweep.worker import SweepBase
 
 SHORT = ["blocks.setpoint.distance=0.01", "sim.t_end=0.15"]  # 1500 samples, as tests/study
+README = (Path(__file__).resolve().parents[2] / "README.md").read_text()
 FAR = ["blocks.poi.r0=0.2"]  # the POI reaches 0.4 m, where C < 0: omega_s > 9118 is infeasible
 
 
@@ -289,12 +292,78 @@ def test_figures_for_one_and_two_axes_and_random_draws(base_spec, tmp_path: Path
     assert figure is not None and len(figure.axes[0].get_lines()[0].get_xdata()) == 3
 
 
-def test_variants_without_a_swept_parameter_fail_by_name(base_spec, tmp_path: Path) -> None:
+def test_a_variant_without_a_swept_key_runs_once_as_the_reference(tmp_path: Path) -> None:
+    """acc declares neither omega_s nor zeta_s: one run, without them; --set zeta_s reaches the
+    resonant variant (its rows are the runs of `ltvff run --set` of the same values)."""
+    spec = load_scenario(None, [*SHORT, "blocks.ff.zeta_s=0.1"])
     plan = make_plan([parse_grid("blocks.ff.omega_s=1800,2600")], variants=["acc", "resonant_ltv"])
-    result = run_sweep(base_spec, plan, tmp_path, InProcess(), report=quiet)
-    acc = [row for row in result.rows if row["variant"] == "acc"]
-    assert all(row["status"] == "failed" and "omega_s" in row["error"] for row in acc)
-    assert all(row["status"] == "ok" for row in result.rows if row["variant"] == "resonant_ltv")
+    reports: list[str] = []
+    result = run_sweep(spec, plan, tmp_path, InProcess(), report=reports.append)
+    assert [(r["variant"], r["blocks.ff.omega_s"], r["status"]) for r in result.rows] == [
+        ("acc", None, "ok"),
+        ("resonant_ltv", 1800, "ok"),
+        ("resonant_ltv", 2600, "ok"),
+    ]
+    assert reports[0] == (
+        "- --set blocks.ff.zeta_s=0.1 not applied to: acc (a ff_acceleration block has no "
+        "parameter 'zeta_s')"
+    )
+    for row in result.rows[1:]:
+        expected = one_by_one(["blocks.ff.zeta_s=0.1", *assignments(row, plan.keys)])
+        assert {key: row[key] for key in METRIC_KEYS} == expected
+    assert _csv_rows(tmp_path / "runs.csv")[0]["blocks.ff.omega_s"] == ""
+    manifest = json.loads((tmp_path / "sweep.json").read_text())
+    assert manifest["plan"]["untaken"] == {"acc": ["blocks.ff.omega_s"]}
+    refused = manifest["overrides"][-1]["not_applied"]
+    assert list(refused) == ["acc"] and refused["acc"].endswith(
+        "'zeta_s'; parameters: L, A, rho, mass, advance"
+    )
+
+
+def test_a_set_key_that_no_swept_variant_takes_is_refused(base_spec, tmp_path) -> None:
+    spec = base_spec.with_overrides(["blocks.ff.zeta_s=0.1"])
+    plan = make_plan([parse_grid("blocks.fb.crossover_hz=90,110")], variants=["acc", "snap_lti"])
+    with pytest.raises(BuildError, match="no variant takes it: acc: a ff_acceleration") as error:
+        run_sweep(spec, plan, tmp_path, InProcess(), report=quiet)
+    assert error.value.key == "--set blocks.ff.zeta_s"
+    assert not (tmp_path / "runs.jsonl").exists()
+
+
+def test_a_signal_the_study_reads_left_out_of_the_log_stops_the_sweep_first(tmp_path) -> None:
+    spec = load_scenario(None, [*SHORT, 'sim.log=["ff.u", "setpoint.ref", "poi.r_p"]'])
+    plan = make_plan([parse_grid("blocks.ff.zeta_s=0.1,0.2")])
+    with pytest.raises(BuildError, match=r"study\.error reads 'err\.y', which is not logged") as e:
+        run_sweep(spec, plan, tmp_path, InProcess(), report=quiet)
+    assert e.value.key == "sim.log"
+    assert not (tmp_path / "runs.jsonl").exists()
+
+
+README_SWEEP = re.search(r"```toml\n(\[sweep\]\n.*?)```", README, flags=re.S)
+
+
+def test_the_readme_sweep_plans_a_reference_and_runs_without_a_failure(tmp_path) -> None:
+    """grid omega_s (3) x draws of E (20) x snap_lti, resonant_ltv: snap_lti declares no
+    omega_s, so it runs once per draw: 60 + 20 runs, not 120; with 2 draws, 6 + 2, all ok."""
+    assert README_SWEEP is not None
+    path = tmp_path / "readme.toml"
+    path.write_text(f'extends = "{packaged_scenario()}"\n{README_SWEEP.group(1)}')
+    spec = load_scenario(path, SHORT)
+    assert len(fitted_plan(SweepBase(spec, "python"), sweep_plan(spec)).runs) == 80
+    result = run_sweep(
+        spec, sweep_plan(spec, samples=2), tmp_path / "out", InProcess(), report=quiet
+    )
+    assert result.counts() == {"ok": 8}
+    snap = [row for row in result.rows if row["variant"] == "snap_lti"]
+    resonant = [row for row in result.rows if row["variant"] == "resonant_ltv"]
+    assert len(snap) == 2 and all(row["blocks.ff.omega_s"] is None for row in snap)
+    assert [row["blocks.plant.E"] for row in snap] == [
+        row["blocks.plant.E"] for row in resonant[:2]
+    ]
+    figure = sweep_figure(result)
+    assert figure is not None
+    reference = next(l for l in figure.axes[0].get_lines() if "reference" in str(l.get_label()))
+    assert reference.get_label() == "snap_lti (reference)"
+    assert len(set(reference.get_ydata())) == 1  # flat: the same runs at every omega_s
 
 
 @pytest.mark.parametrize(

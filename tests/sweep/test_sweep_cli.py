@@ -167,3 +167,28 @@ def test_interrupted_and_killed_sweeps_resume(tmp_path) -> None:
     rows = _rows(out / "runs.csv")
     assert [int(row["run"]) for row in rows] == list(range(150))
     assert all(row["status"] == "ok" for row in rows)
+
+
+def test_check_does_the_checks_of_the_sweep(tmp_path, capsys) -> None:
+    spec = tmp_path / "tuning.toml"
+    spec.write_text(
+        f'extends = "{packaged_scenario()}"\n'
+        "[sweep]\n"
+        'grid = { "blocks.ff.omega_s" = [2500.0, 3000.0] }\n'
+        'variants = ["snap_lti", "resonant_ltv"]\n'
+    )
+    assert main(["check", str(spec)]) == EXIT_OK
+    assert capsys.readouterr().out.endswith(
+        "  sweep: 3 runs checked; snap_lti is the reference over blocks.ff.omega_s (not declared "
+        "by its blocks)\n"
+    )
+    for override, message in [
+        ('sweep.variants=["snap_lti", "acc"]', "blocks.ff.omega_s: no variant takes it: snap_lti"),
+        (
+            'sweep.grid={"blocks.ff.omega_s" = [-1.0]}',
+            "blocks.ff.omega_s: -1.0 is refused by variant resonant_ltv: must be > 0",
+        ),
+        ('sim.log=["err.y"]', "sim.log: study.feedforward reads 'ff.u', which is not logged"),
+    ]:
+        assert main(["check", str(spec), "--set", override]) == EXIT_BAD_INPUT
+        assert capsys.readouterr().err.startswith(f"ltvff: error: {message}")
