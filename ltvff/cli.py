@@ -5,11 +5,14 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from blocks import Block, LtvffError, SimulationError, Spec, block_types
+from blocks.errors import printable
+from blocks.memory import LIMIT_ENV, parse_size
 from ltvff.metrics import METRIC_KEYS
 from ltvff.study import check_scenario, load_scenario
 
@@ -201,6 +204,12 @@ def parser() -> argparse.ArgumentParser:
             metavar="KEY=VALUE",
             help="override a spec value by dotted key, e.g. sim.t_end=2",
         )
+        sub.add_argument(
+            "--memory-limit",
+            metavar="SIZE",
+            help=f"most memory a build and run may take, e.g. 64G (default: what is available; "
+            f"also ${LIMIT_ENV})",
+        )
 
     def add_python(sub: argparse.ArgumentParser) -> None:
         sub.add_argument(
@@ -278,12 +287,26 @@ def parser() -> argparse.ArgumentParser:
     return top
 
 
+def _one_line_warning(
+    message: Warning | str, category: type[Warning], *_where: object, **_options: object
+) -> str:
+    """A warning as the command prints it: 'ltvff: warning: ...', without Python's file:line
+    and source line."""
+    return f"ltvff: warning: {printable(str(message))}\n"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
     args = parser().parse_args(argv)
     os.environ.setdefault("RUST_LOG", "off")  # rerun's log lines: its failures are reported here
+    warnings.formatwarning = _one_line_warning
     try:
-        return args.handler(args)
+        if getattr(args, "memory_limit", None) is not None:
+            parse_size(args.memory_limit, "--memory-limit")
+            os.environ[LIMIT_ENV] = args.memory_limit  # sweep workers inherit it
+        with warnings.catch_warnings():
+            warnings.simplefilter("once")  # the same warning from each variant's build: once
+            return args.handler(args)
     except SimulationError as exc:
         print(f"ltvff: run stopped: {exc}", file=sys.stderr)
         return EXIT_NUMERICAL
