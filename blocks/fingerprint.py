@@ -153,8 +153,8 @@ class _Reach:
 
 
 def _class_functions(cls: type) -> list[types.FunctionType]:
-    """The functions a class holds (a jitclass's methods are in its class_type), unless a
-    library's."""
+    """The functions written in a class (a jitclass's methods are in its class_type), unless
+    a library's; methods generated into it (a namedtuple's __new__) have no source to cover."""
     if _is_library(cls.__module__):
         return []
     members = [
@@ -162,7 +162,7 @@ def _class_functions(cls: type) -> list[types.FunctionType]:
         *getattr(getattr(cls, "class_type", None), "methods", {}).values(),
     ]
     found = [_python_function(getattr(member, "__func__", member)) for member in members]
-    return [func for func in found if func is not None]
+    return [func for func in found if func is not None and func.__module__ == cls.__module__]
 
 
 def _sources_digest(functions: list[types.FunctionType]) -> str:

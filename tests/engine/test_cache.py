@@ -10,6 +10,7 @@ import textwrap
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from blocks import Diagram
 
@@ -65,12 +66,19 @@ def test_changing_a_numeric_parameter_does_not_recompile():
     assert not np.array_equal(a.run(samples=10)["plant.y"], b.run(samples=10)["plant.y"])
 
 
-def test_a_second_process_loads_the_loop_from_disk():
+BUILDS = {
+    "closed loop": "from tests.engine.test_semantics import closed_loop, Ts\n"
+    "system = closed_loop(5.0).build(Ts)\n",
+    # its kernels reach a namedtuple (generated methods) and closures made at bind
+    "paper scenario": "from ltvff.study import load_scenario\nsystem = load_scenario().build()\n",
+}
+
+
+@pytest.mark.parametrize("build", BUILDS.values(), ids=BUILDS.keys())
+def test_a_second_process_loads_the_loop_from_disk(build: str) -> None:
     """After this process compiled the loop, a fresh interpreter finds it in numba's cache."""
-    closed_loop(5.0).build(Ts)
-    script = textwrap.dedent("""
-        from tests.engine.test_semantics import closed_loop, Ts
-        system = closed_loop(5.0).build(Ts)
+    exec(build, {})
+    script = build + textwrap.dedent("""
         stats = system._run_chunk.stats
         print(sum(stats.cache_hits.values()), sum(stats.cache_misses.values()))
     """)
