@@ -78,6 +78,13 @@ class Spec:
             )
         return given
 
+    def _diagram_name(self) -> str:
+        """The diagram's own name: sim.name as written (any text: only a name that makes a
+        path must be plain), else the file's stem."""
+        sim = self.data.get("sim")
+        given = sim.get("name") if isinstance(sim, dict) else None
+        return given if isinstance(given, str) and given else Path(self.source).stem
+
     def sim(self) -> dict[str, Any]:
         """The [sim] table, checked: Ts and t_end positive numbers, log a list of names."""
         sim = self.data.get("sim")
@@ -110,7 +117,7 @@ class Spec:
                 valid = ", ".join(("sim", *DIAGRAM_KEYS, *self.extra_sections))
                 raise BuildError(f"unknown top-level key; valid: {valid}", key)
         subsystems = _table(self.data, "subsystems", "subsystems")
-        return _diagram(self.name, self.data, subsystems, "", ())
+        return _diagram(self._diagram_name(), self.data, subsystems, "", ())
 
     def build(self, mode: str = "compiled") -> System:
         """Validate, schedule and compile the spec's diagram."""

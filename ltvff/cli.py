@@ -146,6 +146,7 @@ def command_check(args: argparse.Namespace) -> int:
     compiling, running nothing) and say what was checked."""
     spec = load_scenario(args.spec, args.set)
     lines = check_scenario(spec)
+    lines.append(f"output folder: out/{spec.name} (without --out)")  # a plain name, or refused
     if "sweep" in spec.data:
         from ltvff.sweep.job import check_sweep
 

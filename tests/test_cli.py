@@ -93,7 +93,8 @@ def test_check_names_what_it_checked_and_takes_shipped_names(capsys):
     out = capsys.readouterr().out.splitlines()
     assert out[0].endswith("ok, 8 blocks, 12 signals (9 logged), Ts = 0.0001 s, t_end = 0.34 s")
     assert out[1].startswith("  study: scanning interval [0.05, 0.25] s, T_w = 0.01 s; reads err.y")
-    assert out[2].startswith("  variants: none, acc, snap_lti,") and len(out) == 3
+    assert out[2].startswith("  variants: none, acc, snap_lti,")
+    assert out[3] == "  output folder: out/paper (without --out)" and len(out) == 4
     assert main(["check", "stage_demo"]) == EXIT_OK
     assert "stage_demo.toml: ok, 4 blocks" in capsys.readouterr().out
     assert main(["check", "--set", "blocks.ff.omega_s=2500"]) == EXIT_OK

@@ -93,8 +93,9 @@ def test_nothing_is_evaluated():
         spec.build(mode="python")
 
 
-def test_round_trip_diagram_to_toml_and_back(tmp_path):
-    outer = Diagram("outer")
+@pytest.mark.parametrize("name", ["outer", "my outer loop"])  # any name: only paths need plain
+def test_round_trip_diagram_to_toml_and_back(tmp_path, name):
+    outer = Diagram(name)
     outer.add("ref", "sine", frequency_hz=3.0, amplitude=[1.0])
     outer.add("loop", loop_subsystem())
     outer.add("twice", "gain", gain=[[2.0]], rate=2)
