@@ -127,8 +127,6 @@ class TimeVaryingOutputPlant(Block):
             raise BuildError(f"must be square, got shape {self.A.shape}", "A")
         if self.B.shape != (n,):
             raise BuildError(f"must have {n} entries (A is {n}x{n}), got {self.B.shape}", "B")
-        if not isinstance(self.row_function, numba.core.registry.CPUDispatcher):
-            raise BuildError("must be a numba.njit function f(t, row)", "row_function")
 
     def n_states(self) -> int:
         return int(self.A.shape[0])

@@ -126,8 +126,6 @@ class PoiFunction(PoiSource):
     period = Param(1.0, "span [0, period] build-time checks cover without a run length [s]")
 
     def check(self) -> None:
-        if not isinstance(self.function, numba.core.registry.CPUDispatcher):
-            raise BuildError("must be a numba.njit function of one float (time)", "function")
         if not float(self.period) > 0.0:
             raise BuildError(f"must be > 0, got {float(self.period)!r}", "period")
         values = np.asarray(self.function(0.0), dtype=float)

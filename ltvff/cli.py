@@ -179,7 +179,7 @@ def command_blocks(args: argparse.Namespace) -> int:
         print(f"{name}: {summary}")
         for param_name, param in cls.declared_params().items():
             print(f"    {param_name}: {param.describe()}")
-        print("    rate: integer >= 1, default 1: multiple of the base sample time")
+        print("    rate: integer >= 1 and <= 2^31, default 1: multiple of the base sample time")
         print(_describe_ports(cls))
     return EXIT_OK
 

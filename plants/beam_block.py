@@ -52,10 +52,8 @@ class BeamBlock(Block):
         for name in ("L", "A", "rho", "E", "I"):
             if not float(self.parameters[name]) > 0.0:
                 raise BuildError(f"must be > 0, got {float(self.parameters[name])!r}", name)
-        if self.damping == "ratios" and self.damping_ratios.size == 0:
-            raise BuildError("damping = 'ratios' needs at least one ratio", "damping_ratios")
-        sensors = self.sensors
-        if sensors.size == 0 or np.any((sensors < 0.0) | (sensors > float(self.L))):
+        sensors = self.sensors  # not empty: the parameter refuses an empty list
+        if np.any((sensors < 0.0) | (sensors > float(self.L))):
             raise BuildError(
                 f"must be one or more positions on the beam [0, {float(self.L):g}] m, "
                 f"got {sensors.tolist()}",
