@@ -70,7 +70,7 @@ def cli_runs(n: int) -> float:
         started = time.perf_counter()
         for run in PLAN.runs[:n]:
             assignments = [arg for k, v in run.values.items() for arg in ("--set", f"{k}={v!r}")]
-            assert main(["run", *assignments, "--no-rerun", "--out", str(out)]) == 0
+            assert main(["run", *assignments, "--no-rerun", "--force", "--out", str(out)]) == 0
         return n / (time.perf_counter() - started)
     finally:
         shutil.rmtree(out, ignore_errors=True)

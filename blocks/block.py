@@ -43,6 +43,8 @@ class Block:
     Class attributes give fixed structure (`inputs`, `outputs` as {port: width}, `state_size`,
     `feedthrough` as {output: (inputs it depends on directly)}, None meaning every output on
     every input); override the matching methods when the structure depends on parameters.
+    `components` as {output: ((name, unit), ...)} names a vector output's components, for
+    displays such as the rerun recording, which plots each on its own.
     """
 
     type_name: ClassVar[str] = ""
@@ -50,6 +52,7 @@ class Block:
     outputs: ClassVar[dict[str, int]] = {}
     state_size: ClassVar[int] = 0
     feedthrough: ClassVar[dict[str, tuple[str, ...]] | None] = None
+    components: ClassVar[dict[str, tuple[tuple[str, str], ...]]] = {}
 
     output: ClassVar[Callable[..., None]]
     update: ClassVar[Callable[..., None] | None] = None

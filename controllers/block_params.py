@@ -59,7 +59,7 @@ class BeamModel(RigidBodyModel):
     """Rigid-body mass plus the bending stiffness EI, for the compliance C(r) and the modes."""
 
     E = Param(TABLE_I.E, "Young's modulus [Pa]")
-    I = Param(TABLE_I.I, "second moment of area [m^4] (Table I as printed, MODEL.md 7.4)")
+    I = Param(TABLE_I.I, "second moment of area [m^4]: Table I's (docs/model.md section 7.4)")
 
     def check(self) -> None:
         super().check()

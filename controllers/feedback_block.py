@@ -1,7 +1,7 @@
 """The feedback block: PID with lead and second-order low-pass, Tustin at the block's rate.
 
-Set by loop shaping around a crossover (controllers.pid.loop_shaped_pid, MODEL.md 8) or by
-explicit parallel gains. At build it warns when the loop it closes around a beam plant of the
+Set by loop shaping around a crossover (controllers.pid.loop_shaped_pid, docs/model.md section 6.2)
+or by explicit parallel gains. At build it warns when the loop it closes around a beam plant of the
 diagram is unstable with the POI frozen at some r_p on its path (controllers.margins): a few
 positions only, so the check stays cheap enough for every build.
 """
@@ -22,7 +22,9 @@ from controllers.pid import DiscreteStateSpace, PIDGains, loop_shaped_pid, trans
 from controllers.poi_blocks import PoiSource
 from plants.parameters import BeamParameters
 
-EXPLICIT = ("kp", "ki", "kd", "derivative_pole", "lowpass")
+GAINS = ("kp", "ki", "kd")  # any of them given: explicit gains, else loop shaping
+FILTERS = ("derivative_pole", "lowpass")  # the explicit PID's corners
+SHAPING = ("crossover_hz", "lead_ratio", "integrator_ratio", "lowpass_ratio", "mass")
 BEAM_PLANTS = ("modal_beam", "fd_beam")
 BEAM_PARAMETERS = ("L", "A", "rho", "E", "I", "c_d")
 CHECK_MODES = 5  # modes of the frozen model of a plant that declares no n_modes (FD)
@@ -39,7 +41,11 @@ class LoopStabilityWarning(UserWarning):
 class PID(Block):
     """u = C(z) e: PID with lead and low-pass (controllers.pid), Tustin at the block's rate.
 
-    Explicit gains (all of kp, ki, kd, derivative_pole, lowpass) replace the loop shaping.
+    Loop shaping unless a gain is given. Explicit gains replace it: any of kp, ki, kd (absent:
+    0, so kp alone is a P, kp and kd a PD), derivative_pole required with kd (kd s alone is
+    improper), lowpass optional (absent: no low-pass). The order of C(s), hence the state,
+    follows: 1 for ki, 1 for kd, 2 for the low-pass. A loop-shaping value other than its
+    default, or a corner without its term, is refused with explicit gains: it would be unused.
     """
 
     type_name = "pid"
@@ -49,28 +55,27 @@ class PID(Block):
     lowpass_ratio = Param(6.0, "loop shaping: low-pass at crossover*ratio")
     lowpass_damping = Param(0.7, "damping of the second-order low-pass")
     mass = Param(TABLE_I.mass, "loop shaping: rigid-body mass, for unit loop gain at crossover")
-    kp = optional_param("explicit proportional gain [N/m]; empty: loop shaping")
-    ki = optional_param("explicit integral gain [N/(m s)]; empty: loop shaping")
-    kd = optional_param("explicit derivative gain [N s/m]; empty: loop shaping")
-    derivative_pole = optional_param("explicit derivative filter pole [rad/s]; empty: loop shaping")
-    lowpass = optional_param("explicit low-pass frequency [rad/s]; empty: loop shaping")
+    kp = optional_param("explicit proportional gain [N/m]; empty: 0, or loop shaping if no gain")
+    ki = optional_param("explicit integral gain [N/(m s)]; empty: 0, or loop shaping if no gain")
+    kd = optional_param("explicit derivative gain [N s/m]; empty: 0, or loop shaping if no gain")
+    derivative_pole = optional_param("explicit derivative filter pole [rad/s]; needed with kd")
+    lowpass = optional_param("explicit low-pass frequency [rad/s]; empty: no low-pass")
     prewarp_hz = optional_param("Tustin prewarped to be exact at this frequency [Hz]; empty: none")
     inputs = {"e": 1}
     outputs = {"u": 1}
     feedthrough = {"u": ("e",)}  # the bilinear map of a strictly proper C(s) has D != 0
 
     def gains(self) -> PIDGains:
-        """The parallel gains: explicit, or from the loop-shaping parameters."""
-        explicit = {name: optional_value(self, name) for name in EXPLICIT}
-        missing = [name for name, value in explicit.items() if value is None]
-        if 0 < len(missing) < len(EXPLICIT):
-            raise BuildError(
-                f"explicit gains need all of {', '.join(EXPLICIT)}; missing {', '.join(missing)}",
-                missing[0],
-            )
+        """The parallel gains: explicit when a gain is given, else from the loop shaping."""
+        given = {
+            name: value
+            for name in (*GAINS, *FILTERS)
+            if (value := optional_value(self, name)) is not None
+        }
+        self._check_unused(given)
         try:
-            if not missing:
-                return PIDGains(**explicit, lowpass_damping=float(self.lowpass_damping))
+            if given:
+                return PIDGains(**given, lowpass_damping=float(self.lowpass_damping))
             return loop_shaped_pid(
                 float(self.mass),
                 float(self.crossover_hz),
@@ -81,6 +86,23 @@ class PID(Block):
             )
         except ValueError as exc:
             raise BuildError(str(exc), str(exc).split()[0]) from None
+
+    def _check_unused(self, given: dict[str, float]) -> None:
+        """BuildError naming a given value the chosen form (explicit or loop shaping) ignores."""
+        if not given:
+            return
+        if not any(name in given for name in GAINS):
+            raise BuildError("sets explicit gains: give kp, ki or kd too", next(iter(given)))
+        for name in SHAPING:
+            if float(self.parameters[name]) != float(self.declared_params()[name].default):
+                raise BuildError("is a loop-shaping parameter, unused with explicit gains", name)
+        if "derivative_pole" in given and not given.get("kd"):
+            raise BuildError(
+                "filters the derivative: unused without a non-zero kd", "derivative_pole"
+            )
+        default_damping = float(self.declared_params()["lowpass_damping"].default)
+        if "lowpass" not in given and float(self.lowpass_damping) != default_damping:
+            raise BuildError("damps the low-pass: unused without lowpass", "lowpass_damping")
 
     def discretised(self, dt: float) -> DiscreteStateSpace:
         """The controller at sample time dt (Tustin, prewarped if asked)."""

@@ -1,14 +1,14 @@
-"""Feedforward laws of MODEL.md section 4 and their feasibility checks (section 5).
+"""Feedforward laws of docs/model.md section 4 and their feasibility checks (section 5).
 
-The per-sample parts are numba kernels on scalars: the static compliance from its coefficient
-array, the reference from a setpoint phase table (controllers.setpoint.phase_state), the POI from
-an njit evaluator poi(t, poi_params) -> (r_p, r_p', r_p'') (controllers.poi). The LTV inverses are
-2-state ODEs x' = f(t, x) driven by y_d'', integrated by fixed-step RK4 with substeps per sample
-(MODEL.md 6b), as many as their stiffness along the trajectory needs (stiffest_point); the
-numbers they read at a stage time are in one LTVInverse namedtuple, which kernels can also build
-from their parameter arrays, and their functions are built around the POI evaluator
-(ltv_functions; the module-level ltv_* are those of the paper's cosine POI). Being closures,
-these compile once per process; inside a diagram they are part of its cached loop.
+The per-sample parts are numba kernels on scalars: the static compliance from its coefficient array,
+the reference from a setpoint phase table (controllers.setpoint.phase_state), the POI from an njit
+evaluator poi(t, poi_params) -> (r_p, r_p', r_p'') (controllers.poi). The LTV inverses are 2-state
+ODEs x' = f(t, x) driven by y_d'', integrated by fixed-step RK4 with substeps per sample
+(docs/model.md section 6b), as many as their stiffness along the trajectory needs (stiffest_point);
+the numbers they read at a stage time are in one LTVInverse namedtuple, which kernels can also build
+from their parameter arrays, and their functions are built around the POI evaluator (ltv_functions;
+the module-level ltv_* are those of the paper's cosine POI). Being closures, these compile once per
+process; inside a diagram they are part of its cached loop.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ Trajectory = Callable[[FloatArray], FloatArray]
 
 COMPLIANCE_INVERSE = 0  # eq. 6: exact inverse of 1/(m p^2) + C(t), state [u, u']
 RESONANT = 1  # eq. 7-15, corrected k1, state [v, v']
-RESONANT_PRINTED_K1 = 2  # the same with the paper's printed k1 (MODEL.md 7.3), for comparison
+RESONANT_PRINTED_K1 = 2  # the paper's printed k1 (docs/model.md section 7.3), for comparison
 _REFINE_XATOL = 1e-12
 
 
@@ -91,7 +91,7 @@ def resonant_gains(
     zeta_s: float,
     printed_k1: bool = False,
 ) -> tuple[float, float, float]:
-    """k1, k2, k3 of v'' = k1 v' + k2 v + k3 y_d'' with D = 1 + omega_s^2 m C (MODEL.md 4, 7.3)."""
+    """k1, k2, k3 of v'' = k1 v' + k2 v + k3 y_d'', D = 1 + omega_s^2 m C (docs/model.md 4.5)."""
     D = 1.0 + omega_s * omega_s * m * C
     damping = 1.0 if printed_k1 else zeta_s
     k1 = -2.0 * omega_s * (damping + omega_s * m * Cd) / D

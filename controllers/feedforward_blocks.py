@@ -1,13 +1,13 @@
 """Feedforward blocks: acceleration, snap with constant and with time-varying compliance.
 
-Every feedforward block has inputs ref (the setpoint's [p, v, a, j, s]) and poi ([r_p, r_p',
-r_p'']) and output u, the force. It evaluates the reference at t_k + advance (default half its
-sample time: a force held over a sample acts half a sample late, MODEL.md 6b), which the ports
+Every feedforward block has inputs ref (the setpoint's [p, v, a, j, s]) and poi ([r_p, r_p', r_p''])
+and output u, the force. It evaluates the reference at t_k + advance (default half its sample time:
+a force held over a sample acts half a sample late, docs/model.md section 6b), which the ports
 cannot give; so at build it binds the blocks driving them (controllers.drivers) and its kernels
-evaluate the setpoint's phase table and the POI's njit evaluator themselves. u is then a
-function of time alone: it has no direct feedthrough. Block.bind returns a copy that holds
-the checked drivers (Simulator.set_param binds the changed block again, so it is checked too);
-kernel_params and kernels of that copy read them.
+evaluate the setpoint's phase table and the POI's njit evaluator themselves. u is then a function of
+time alone: it has no direct feedthrough. Block.bind returns a copy that holds the checked drivers
+(Simulator.set_param binds the changed block again, so it is checked too); kernel_params and kernels
+of that copy read them.
 """
 
 from __future__ import annotations

@@ -207,7 +207,7 @@ class LTVInverseFeedforward(TimeVaryingFeedforward):
 
 @register
 class ComplianceInverseFeedforward(LTVInverseFeedforward):
-    """Exact inverse of 1/(m p^2) + C(t) (eq. 6, MODEL.md section 4): undamped, it rings.
+    """Exact inverse of 1/(m p^2) + C(t) (eq. 6, docs/model.md section 4.4): undamped, it rings.
 
     At 1/sqrt(m C): near C = 0 without bound. Substeps auto keep RK4 stable there, not accurate
     (a step near RK4's stability edge damps that ringing).
@@ -231,7 +231,8 @@ class ComplianceInverseFeedforward(LTVInverseFeedforward):
 
 @register
 class ResonantFeedforward(LTVInverseFeedforward):
-    """Inverse of 1/(m p^2) + C(t) w^2/(p^2 + 2 zeta w p + w^2) (eq. 10-15, MODEL.md 4, 7.3)."""
+    """Inverse of 1/(m p^2) + C(t) w^2/(p^2 + 2 zeta w p + w^2): eq. 10-15, corrected k1
+    (docs/model.md sections 4.5, 7.3)."""
 
     type_name = "ff_resonant_ltv"
     stiff_key = "omega_s"

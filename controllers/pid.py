@@ -1,9 +1,11 @@
-"""The feedback controller: PID with lead and second-order low-pass (MODEL.md sections 6, 8).
+"""The feedback controller: PID with lead and second-order low-pass (docs/model.md sections 6.2, 8).
 
 C(s) = (kp + ki/s + kd s/(1 + s/w_d)) w_lp^2/(s^2 + 2 zeta_lp w_lp s + w_lp^2). Loop shaping
 sets it as the series K (1 + w_i/s) (1 + s/w_z)/(1 + s/w_p) times the low-pass, with w_z and w_p
 a lead ratio below and above the crossover w_c, w_i a ratio below it, and K such that the loop
-with the rigid body 1/(m s^2) has unit gain at w_c. Discretised by Tustin at the sample time.
+with the rigid body 1/(m s^2) has unit gain at w_c. Explicit gains may drop terms: ki = 0 (no
+integrator), kd = 0 (no derivative, no w_d), no low-pass; the order of C(s) follows. Discretised
+by Tustin at the sample time.
 """
 
 from __future__ import annotations
@@ -32,19 +34,28 @@ class DiscreteStateSpace(NamedTuple):
 
 @dataclass(frozen=True)
 class PIDGains:
-    """Parallel PID gains, derivative filter pole w_d [rad/s] and the low-pass [rad/s, -]."""
+    """Parallel PID gains, derivative filter pole w_d [rad/s] and the low-pass [rad/s, -].
 
-    kp: float
-    ki: float
-    kd: float
-    derivative_pole: float
-    lowpass: float
+    A zero gain drops its term; kd != 0 needs derivative_pole (kd s alone is improper), which
+    is unused when kd = 0; lowpass None means no low-pass.
+    """
+
+    kp: float = 0.0
+    ki: float = 0.0
+    kd: float = 0.0
+    derivative_pole: float | None = None
+    lowpass: float | None = None
     lowpass_damping: float = 0.7
 
     def __post_init__(self) -> None:
+        if self.kd != 0.0 and self.derivative_pole is None:
+            raise ValueError("derivative_pole must be given with kd: kd s alone is improper")
+        for name in ("kp", "ki", "kd"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
         for name in ("derivative_pole", "lowpass", "lowpass_damping"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
+            if value is not None and not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be finite and > 0, got {value!r}")
 
 
@@ -64,7 +75,7 @@ def loop_shaped_pid(
     lowpass_ratio: float = 6.0,
     lowpass_damping: float = 0.7,
 ) -> PIDGains:
-    """The PID of MODEL.md section 8: lead zero w_c/ratio, pole w_c ratio, unit rigid loop gain."""
+    """The PID of docs/model.md 6.2: lead zero w_c/ratio, pole w_c ratio, unit rigid loop gain."""
     positive = {
         "mass": mass,
         "crossover_hz": crossover_hz,
@@ -82,12 +93,30 @@ def loop_shaped_pid(
     return _series_pid(gain, *shape, lowpass_damping)
 
 
+def _terms(gains: PIDGains) -> list[tuple[FloatArray, FloatArray]]:
+    """The non-zero (num, den) terms of the parallel PID: kp, ki/s, kd w_d s/(s + w_d)."""
+    terms = []
+    if gains.kp != 0.0:
+        terms.append((np.array([gains.kp]), np.array([1.0])))
+    if gains.ki != 0.0:
+        terms.append((np.array([gains.ki]), np.array([1.0, 0.0])))
+    if gains.kd != 0.0:
+        wd = float(gains.derivative_pole)  # type: ignore[arg-type]  # checked with kd
+        terms.append((np.array([gains.kd * wd, 0.0]), np.array([1.0, wd])))
+    return terms
+
+
 def transfer_function(gains: PIDGains) -> tuple[FloatArray, FloatArray]:
-    """(num, den) of C(s), highest power first, den monic."""
-    wd, wl, z = gains.derivative_pole, gains.lowpass, gains.lowpass_damping
-    pid_num = np.array([gains.kp + gains.kd * wd, gains.kp * wd + gains.ki, gains.ki * wd])
-    pid_den = np.array([1.0, wd, 0.0])
-    return wl**2 * pid_num, np.polymul(pid_den, [1.0, 2.0 * z * wl, wl**2])
+    """(num, den) of C(s), highest power first, den monic, of the order its terms need."""
+    num, den = np.array([0.0]), np.array([1.0])
+    for term_num, term_den in _terms(gains):
+        num = np.polyadd(np.polymul(num, term_den), np.polymul(term_num, den))
+        den = np.polymul(den, term_den)
+    num = np.trim_zeros(num, "f") if np.any(num) else np.array([0.0])
+    if gains.lowpass is None:
+        return num, den
+    wl, z = gains.lowpass, gains.lowpass_damping
+    return wl**2 * num, np.polymul(den, [1.0, 2.0 * z * wl, wl**2])
 
 
 def frequency_response(gains: PIDGains, omega: ArrayLike) -> ComplexArray:
@@ -124,6 +153,9 @@ def tustin(gains: PIDGains, Ts: float, prewarp_hz: float | None = None) -> Discr
         if not 0.0 < w0 * Ts < math.pi:
             raise ValueError(f"prewarp frequency must lie in (0, Nyquist), got {prewarp_hz!r} Hz")
         dt = 2.0 * math.tan(w0 * Ts / 2.0) / w0
-    continuous = _balanced_state_space(*transfer_function(gains))
+    num, den = transfer_function(gains)
+    if len(den) == 1:  # a static gain (P): no state
+        return DiscreteStateSpace(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), num[None])
+    continuous = _balanced_state_space(num, den)
     A, B, C, D, _ = scipy.signal.cont2discrete(continuous, dt, method="bilinear")
     return DiscreteStateSpace(*(np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B, C, D)))

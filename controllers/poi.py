@@ -1,6 +1,6 @@
 """The moving point of interest r_p(t) and the compliance seen there, C(t) = C(r_p(t)).
 
-The paper's POI (eq. 23, MODEL.md section 3) is r_p(t) = r0 (1 - cos(w t)). The njit forms run
+The paper's POI (eq. 23, docs/model.md section 3) is r_p(t) = r0 (1 - cos(w t)). The njit forms run
 inside kernels (per RK4 stage); the NumPy forms, the same code, serve checks and tests. Kernels
 that need the POI at times of their own take a PoiEvaluator: an njit function
 poi(t, poi_params) -> (r_p, r_p', r_p''), with its parameters in a float array.

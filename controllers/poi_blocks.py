@@ -77,7 +77,7 @@ class PoiSource(Block):
 
 @register
 class PoiCosine(PoiSource):
-    """r_p(t) = r0 (1 - cos(omega t)), the paper's POI (eq. 23, MODEL.md section 3)."""
+    """r_p(t) = r0 (1 - cos(omega t)), the paper's POI (eq. 23, docs/model.md section 3)."""
 
     type_name = "poi_cosine"
     r0 = Param(R0, "amplitude: r_p sweeps [0, 2 r0] [m]", minimum=0.0)

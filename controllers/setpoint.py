@@ -1,4 +1,4 @@
-"""Snap-limited (4th-order) point-to-point setpoints (MODEL.md section 6).
+"""Snap-limited (4th-order) point-to-point setpoints (docs/model.md section 6.1).
 
 After Lambrechts, Boerlage and Steinbuch, "Trajectory planning and feedforward design for
 electromechanical motion systems", Control Engineering Practice 13(2), 2005. The profile has

@@ -19,7 +19,7 @@ from controllers.setpoint import (
     plan_snap_profile,
 )
 
-# The default scenario's move (MODEL.md section 8).
+# The default scenario's move (docs/model.md section 8).
 DEFAULT_BOUNDS = {"distance": 0.03, "v_max": 0.125, "a_max": 5.0, "j_max": 500.0, "s_max": 1e5}
 
 
@@ -42,6 +42,15 @@ class PlannedSetpoint(Block):
     )
     outputs = {"ref": 5}
     feedthrough = {"ref": ()}
+    components = {
+        "ref": (
+            ("position", "m"),
+            ("velocity", "m/s"),
+            ("acceleration", "m/s^2"),
+            ("jerk", "m/s^3"),
+            ("snap", "m/s^4"),
+        )
+    }
 
     def _plan(self, Ts: float | None) -> SnapProfile | ScanSequence:
         raise NotImplementedError

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 from blocks import Block, LtvffError, SimulationError, Spec, block_types
 from blocks.errors import printable
 from blocks.memory import LIMIT_ENV, parse_size
+from blocks.system import versions
 from ltvff.metrics import METRIC_KEYS
 from ltvff.study import check_scenario, load_scenario
 
@@ -40,11 +41,12 @@ def _mode(args: argparse.Namespace) -> str:
 
 
 def command_run(args: argparse.Namespace) -> int:
-    """Run one diagram: results.npz, metrics.json, recording.rrd and figures in the folder."""
-    from ltvff.jobs import run_job
+    """Run one diagram, or one variant of it: spec.toml, results.npz, metrics.json (metrics
+    printed in nm), recording.rrd and figures in a folder it may write to (ltvff.outputs)."""
+    from ltvff.jobs import run_job, run_variant
 
     spec = load_scenario(args.spec, args.set)
-    out = _output_folder(args.out or Path("out") / spec.name)
+    out = _output_folder(args.out or Path("out") / run_variant(spec, args.variant).spec.name)
     try:
         outcome = run_job(
             spec,
@@ -53,6 +55,8 @@ def command_run(args: argparse.Namespace) -> int:
             rerun=not args.no_rerun,
             spawn=args.spawn,
             connect=args.connect,
+            variant=args.variant,
+            force=args.force,
         )
     except SimulationError as exc:
         samples = exc.results.samples if exc.results is not None else 0
@@ -70,18 +74,19 @@ def command_run(args: argparse.Namespace) -> int:
         f"({timing['run_s'] / max(samples, 1) * 1e9:.0f} ns/sample)"
     )
     for key, value in (outcome.metrics or {}).items():
-        print(f"  {key} = {value:.4g}")
+        print(f"  {key} = {value * 1e9:.4g} nm")
     print("wrote " + ", ".join(str(path) for path in outcome.files))
     return EXIT_OK
 
 
 def command_compare(args: argparse.Namespace) -> int:
-    """Run every variant the spec declares; comparison.json, comparison.md and figures."""
+    """Run every variant the spec declares; spec.toml, comparison.json, comparison.md and
+    figures in out/<scenario>_compare unless --out."""
     from ltvff.jobs import compare_job
 
     spec = load_scenario(args.spec, args.set)
-    out = _output_folder(args.out or Path("out") / spec.name)
-    compare_job(spec, out, mode=_mode(args))
+    out = _output_folder(args.out or Path("out") / f"{spec.name}_compare")
+    compare_job(spec, out, mode=_mode(args), force=args.force)
     print(f"wrote {out / 'comparison.json'}, {out / 'comparison.md'} and figures in {out}")
     return EXIT_OK
 
@@ -131,6 +136,7 @@ def command_sweep(args: argparse.Namespace) -> int:
             _executor(args),
             mode=_mode(args),
             save_results=args.save_results,
+            force=args.force,
         )
     except KeyboardInterrupt:
         print(
@@ -157,6 +163,12 @@ def command_check(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def block_summary(cls: type[Block]) -> str:
+    """The first paragraph of a block type's docstring on one line: a summary never cut short."""
+    paragraph = (cls.__doc__ or "").strip().split("\n\n")[0]
+    return " ".join(paragraph.split())
+
+
 def _describe_ports(cls: type[Block]) -> str:
     try:
         block = cls()
@@ -175,8 +187,7 @@ def command_blocks(args: argparse.Namespace) -> int:
         if name not in types:
             raise LtvffError(f"unknown block type {name!r}; known: {', '.join(types)}")
         cls = types[name]
-        summary = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
-        print(f"{name}: {summary}")
+        print(f"{name}: {block_summary(cls)}")
         for param_name, param in cls.declared_params().items():
             print(f"    {param_name}: {param.describe()}")
         print("    rate: integer >= 1 and <= 2^31, default 1: multiple of the base sample time")
@@ -189,6 +200,7 @@ def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(
         prog="ltvff", description="Discrete-time block diagrams for flexible motion systems."
     )
+    top.add_argument("--version", action="version", version=f"ltvff {versions()['ltvff']}")
     commands = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def with_spec(sub: argparse.ArgumentParser) -> None:
@@ -212,6 +224,15 @@ def parser() -> argparse.ArgumentParser:
             f"also ${LIMIT_ENV})",
         )
 
+    def add_out(sub: argparse.ArgumentParser, default: str) -> None:
+        sub.add_argument("--out", metavar="DIR", help=f"output folder (default {default})")
+        sub.add_argument(
+            "--force",
+            action="store_true",
+            help="write into DIR even when it holds other results (default: refused, unless "
+            "they are this command's of the same spec: then replaced)",
+        )
+
     def add_python(sub: argparse.ArgumentParser) -> None:
         sub.add_argument(
             "--python",
@@ -221,7 +242,8 @@ def parser() -> argparse.ArgumentParser:
 
     run = commands.add_parser("run", help="run one diagram and write its results")
     with_spec(run)
-    run.add_argument("--out", metavar="DIR", help="output folder (default out/<scenario>)")
+    add_out(run, "out/<scenario>, or out/<scenario>_<variant>")
+    run.add_argument("--variant", metavar="NAME", help="run variant NAME of the spec")
     run.add_argument("--no-rerun", action="store_true", help="write no rerun recording")
     viewer = run.add_mutually_exclusive_group()
     viewer.add_argument("--spawn", action="store_true", help="open a rerun viewer, stream to it")
@@ -231,7 +253,7 @@ def parser() -> argparse.ArgumentParser:
 
     compare = commands.add_parser("compare", help="run and compare every variant of a spec")
     with_spec(compare)
-    compare.add_argument("--out", metavar="DIR", help="output folder (default out/<scenario>)")
+    add_out(compare, "out/<scenario>_compare")
     add_python(compare)
     compare.set_defaults(handler=command_compare)
 
@@ -269,7 +291,7 @@ def parser() -> argparse.ArgumentParser:
         metavar="ADDRESS",
         help="run on the Dask scheduler at ADDRESS, or 'local' for a LocalCluster",
     )
-    sweep.add_argument("--out", metavar="DIR", help="output folder (default out/<scenario>_sweep)")
+    add_out(sweep, "out/<scenario>_sweep")
     sweep.add_argument(
         "--save-results",
         action="store_true",

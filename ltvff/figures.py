@@ -1,7 +1,10 @@
-"""The paper's figures from runs: Fig. 6, 7, 8a, 8b and the plant's Bode plot.
+"""The figures of runs: the tracking error (one run, every variant on a log scale), the
+logged signals of a plain diagram, and for the paper's study Fig. 6, 7, 8a, 8b and the
+plant's Bode plot.
 
 Every function draws one matplotlib Figure (no pyplot: no GUI backend, nothing to close) and
-returns it; `save` writes it as PNG atomically.
+returns it; `save` writes it as PNG atomically. Titles say what a figure shows; a "Fig. N"
+title is given by the caller only for the paper's study.
 """
 
 from __future__ import annotations
@@ -13,9 +16,11 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from blocks import Results
 from blocks.files import atomic_write
 from plants.compliance import static_compliance
 from plants.lti import plot_bode
+from plants.modes import beam_modes
 from plants.parameters import BeamParameters
 
 SCAN_COLOUR = "#f2d7a6"
@@ -26,6 +31,11 @@ DERIVATIVES = (
     ("jerk", "m/s$^3$"),
     ("snap", "m/s$^4$"),
 )
+PREFIXES = ((1e9, "n"), (1e6, "µ"), (1e3, "m"), (1.0, ""), (1e-3, "k"))  # factor, prefix
+MARGIN = 0.1  # of the data's span, around the data of a zoomed panel
+DECADES_BELOW_BEST = 2  # a log panel of |e| shows this far below the best variant's peak
+LABELLED_COLUMNS = 10  # a wider logged signal is drawn as an image
+ENVELOPE_POINTS = 300  # chunks of a log panel of |e|
 
 
 def save(figure: Figure, path: Path) -> Path:
@@ -35,12 +45,39 @@ def save(figure: Figure, path: Path) -> Path:
     return path
 
 
+def si_scale(peak: float, unit: str) -> tuple[float, str]:
+    """The factor and prefixed unit (n to k) that show values up to |peak| [unit] as numbers
+    from 1 to 1000: a 1 m error in m, a 0.3 nm one in nm."""
+    magnitude = abs(peak)
+    factor, prefix = PREFIXES[0]
+    for candidate, name in PREFIXES:
+        if magnitude * candidate >= 1.0:
+            factor, prefix = candidate, name
+    return factor, f"{prefix}{unit}"
+
+
+def _peak(values: Sequence[np.ndarray]) -> float:
+    """The largest finite |value| of the arrays (0 when there is none)."""
+    finite = [np.abs(v[np.isfinite(v)]) for v in values]
+    return max((float(f.max()) for f in finite if f.size), default=0.0)
+
+
 def _shade(ax: Axes, scan: tuple[float, float]) -> None:
     ax.axvspan(*scan, color=SCAN_COLOUR, alpha=0.6, lw=0, label="scanning interval")
 
 
-def compliance_over_trajectory(params: BeamParameters, t: np.ndarray, r_p: np.ndarray) -> Figure:
-    """Fig. 6: the static compliance C(r_p(t)) seen along the POI trajectory, and r_p(t)."""
+def _zoom_limits(values: Sequence[np.ndarray]) -> tuple[float, float]:
+    """y limits around the data (its min to max, MARGIN of the span beyond each end)."""
+    data = np.concatenate([v[np.isfinite(v)] for v in values])
+    low, high = float(data.min()), float(data.max())
+    pad = MARGIN * (high - low) or MARGIN * max(abs(high), 1.0)
+    return low - pad, high + pad
+
+
+def compliance_over_trajectory(
+    params: BeamParameters, t: np.ndarray, r_p: np.ndarray, title: str
+) -> Figure:
+    """The static compliance C(r_p(t)) seen along the POI trajectory (Fig. 6), and r_p(t)."""
     figure = Figure(figsize=(7, 3.6), layout="constrained")
     ax = figure.subplots()
     ax.plot(t, static_compliance(params, r_p) * 1e9, color="C0", label="C(r_p(t))")
@@ -49,13 +86,13 @@ def compliance_over_trajectory(params: BeamParameters, t: np.ndarray, r_p: np.nd
     twin = ax.twinx()
     twin.plot(t, r_p * 1e3, color="C1", ls="--", label="r_p(t)")
     twin.set_ylabel("POI position r_p [mm]", color="C1")
-    ax.set_title("Fig. 6: compliance at the moving point of interest")
+    ax.set_title(title)
     ax.grid(alpha=0.3)
     return figure
 
 
-def setpoint(t: np.ndarray, reference: np.ndarray, scan: tuple[float, float]) -> Figure:
-    """Fig. 7: the 4th-order setpoint and its derivatives, scanning interval shaded."""
+def setpoint(t: np.ndarray, reference: np.ndarray, scan: tuple[float, float], title: str) -> Figure:
+    """The 4th-order setpoint and its derivatives (Fig. 7), scanning interval shaded."""
     figure = Figure(figsize=(7, 8), layout="constrained")
     axes = figure.subplots(5, 1, sharex=True)
     for ax, column, (name, unit) in zip(axes, reference.T, DERIVATIVES, strict=True):
@@ -65,7 +102,7 @@ def setpoint(t: np.ndarray, reference: np.ndarray, scan: tuple[float, float]) ->
         ax.grid(alpha=0.3)
     axes[0].legend(loc="lower right")
     axes[-1].set_xlabel("time [s]")
-    axes[0].set_title("Fig. 7: setpoint (snap-limited, 4th order)")
+    axes[0].set_title(title)
     return figure
 
 
@@ -90,32 +127,149 @@ def feedforward_difference(
 
 
 def tracking_error(
-    t: np.ndarray, errors: Mapping[str, np.ndarray], scan: tuple[float, float]
+    t: np.ndarray,
+    errors: Mapping[str, np.ndarray],
+    scan: tuple[float, float],
+    title: str,
+    signal: str = "e",
 ) -> Figure:
-    """Fig. 8b: closed-loop error of each variant over the move, and zoomed on the scan."""
+    """The error [m] of each run over the move, and zoomed (time and value) on the scanning
+    interval; in the SI unit that suits its size."""
     figure = Figure(figsize=(7, 6), layout="constrained")
     whole, zoom = figure.subplots(2, 1)
-    inside = (t >= scan[0]) & (t < scan[1])
+    inside = (t >= scan[0]) & (t <= scan[1])
+    factor, unit = si_scale(_peak(list(errors.values())), "m")
     for ax in (whole, zoom):
         _shade(ax, scan)
         for name, error in errors.items():
-            ax.plot(t, error * 1e9, label=name, lw=1)
-        ax.set_ylabel("error e [nm]")
+            ax.plot(t, error * factor, label=name, lw=1)
+        ax.set_ylabel(f"error {signal} [{unit}]")
         ax.grid(alpha=0.3)
     zoom.set_xlim(*scan)
-    peak = max(float(np.max(np.abs(e[inside]))) for e in errors.values()) * 1e9
-    zoom.set_ylim(-1.2 * peak, 1.2 * peak)
+    zoom.set_ylim(*_zoom_limits([e[inside] * factor for e in errors.values()]))
     zoom.set_xlabel("time [s]")
-    whole.set_title("Fig. 8b: closed-loop error")
+    whole.set_title(title)
     zoom.set_title("zoom on the scanning interval")
     whole.legend(loc="upper right", fontsize="small")
     return figure
 
 
-def plant_bode(params: BeamParameters, n_modes: int, positions: Sequence[float]) -> Figure:
-    """The plant u -> y(r_p) frozen at several r_p (magnitude and phase)."""
+def _log_floor(errors: Mapping[str, np.ndarray]) -> float:
+    """The bottom of a log panel of |e|: DECADES_BELOW_BEST under the smallest variant's peak."""
+    peaks = [p for p in (_peak([e]) for e in errors.values()) if p > 0]
+    return min(peaks, default=1.0) * 10.0**-DECADES_BELOW_BEST
+
+
+def _envelope(t: np.ndarray, size: np.ndarray, points: int) -> tuple[np.ndarray, np.ndarray]:
+    """The start times and the largest value of `size` in consecutive chunks of samples (at
+    most `points` chunks; NaN where the largest is 0, which a log axis cannot show)."""
+    chunk = max(1, -(-len(t) // points))
+    padded = np.full(-(-len(t) // chunk) * chunk, np.nan)
+    padded[: len(t)] = size
+    peaks = np.nanmax(padded.reshape(-1, chunk), axis=1)
+    return t[::chunk], np.where(peaks > 0, peaks, np.nan)
+
+
+def _log_panel(
+    ax: Axes, t: np.ndarray, errors: Mapping[str, np.ndarray], factor: float, floor: float
+) -> float:
+    """The envelope of |e| of every variant on a log axis from `floor` up; returns the
+    envelope's chunk length [s]."""
+    top = floor
+    for name, error in errors.items():
+        start, peaks = _envelope(t, np.abs(error) * factor, ENVELOPE_POINTS)
+        ax.plot(start, peaks, label=name, lw=1.2, drawstyle="steps-post")
+        top = max(top, _peak([peaks]))
+    ax.set_yscale("log")
+    ax.set_ylim(floor, top * 2.0)
+    ax.grid(True, which="major", alpha=0.3)
+    return (start[1] - start[0]) if len(start) > 1 else 0.0
+
+
+def error_all(
+    t: np.ndarray, errors: Mapping[str, np.ndarray], scan: tuple[float, float], signal: str = "e"
+) -> Figure:
+    """|e| of every variant on a log scale (its largest value over short chunks: a line per
+    variant, not a band), over the move and over the scanning interval alone: variants 10^5
+    apart stay legible on one figure."""
+    figure = Figure(figsize=(8.5, 7), layout="constrained")
+    whole, zoom = figure.subplots(2, 1)
+    factor, unit = si_scale(min(_peak([e]) for e in errors.values()) or 1.0, "m")
+    inside = (t >= scan[0]) & (t <= scan[1])
+    _shade(whole, scan)
+    scanned = {name: e[inside] for name, e in errors.items()}
+    panels = ((whole, t, errors), (zoom, t[inside], scanned))
+    for ax, times, shown in panels:
+        chunk = _log_panel(ax, times, shown, factor, _log_floor(shown) * factor)
+        ax.set_ylabel(f"max |{signal}| per {chunk * 1e3:.2g} ms [{unit}]")
+    zoom.set_xlim(*scan)
+    zoom.set_xlabel("time [s]")
+    whole.set_title("Tracking error of every variant")
+    zoom.set_title("the scanning interval alone", fontsize="medium")
+    figure.legend(*whole.get_legend_handles_labels(), loc="outside right upper", fontsize="small")
+    return figure
+
+
+def _bode_frequencies(params: BeamParameters, n_modes: int, nyquist_hz: float) -> np.ndarray:
+    """A log grid from 10 Hz past both the Nyquist frequency and the highest mode."""
+    top_mode = beam_modes(params, n_modes).omega.max(initial=0.0) / (2.0 * np.pi)
+    return np.geomspace(10.0, max(1e4, 2.0 * top_mode, 2.0 * nyquist_hz), 2000)
+
+
+def plant_bode(
+    params: BeamParameters, n_modes: int, positions: Sequence[float], Ts: float, name: str
+) -> Figure:
+    """The plant `name` from force u [N] to the POI position y(r_p) [m], frozen at several r_p
+    (magnitude and phase), with the Nyquist frequency of its sample time Ts marked."""
+    nyquist = 0.5 / Ts
     figure = Figure(figsize=(7, 6), layout="constrained")
     axes = figure.subplots(2, 1, sharex=True)
-    plot_bode(params, n_modes, positions, ax=axes)
-    axes[0].set_title(f"plant, {n_modes} modes, frozen at several POI positions")
+    plot_bode(params, n_modes, positions, _bode_frequencies(params, n_modes, nyquist), ax=axes)
+    for ax in axes:
+        ax.axvline(nyquist, color="0.3", ls=":", lw=1.2)
+    axes[0].text(
+        nyquist,
+        0.97,
+        f" Nyquist 1/(2 Ts)\n = {nyquist:g} Hz",
+        transform=axes[0].get_xaxis_transform(),
+        va="top",
+        fontsize="small",
+        color="0.3",
+    )
+    axes[0].set_ylabel("|y(r_p) / u| [dB re 1 m/N]")
+    axes[0].set_title(
+        f"{name}: force u [N] -> POI position y(r_p) [m], frozen at each r_p ({n_modes} modes)",
+        fontsize="medium",
+    )
+    return figure
+
+
+def _signal_panel(figure: Figure, ax: Axes, t: np.ndarray, name: str, values: np.ndarray) -> None:
+    """One logged signal against time: a line per column, labelled when there are a few; a
+    wider signal as an image of its columns over time, with a colour bar."""
+    columns = values.reshape(len(t), -1)
+    if columns.shape[1] > LABELLED_COLUMNS:
+        extent = (float(t[0]), float(t[-1]), -0.5, columns.shape[1] - 0.5)
+        image = ax.imshow(columns.T, aspect="auto", origin="lower", extent=extent)
+        figure.colorbar(image, ax=ax, label=name)
+        ax.set_ylabel(f"{name}\ncolumn")
+        return
+    for i, column in enumerate(columns.T):
+        ax.plot(t, column, lw=1, label=f"{name}[{i}]")
+    if columns.shape[1] > 1:
+        ax.legend(fontsize="x-small", loc="upper right", ncols=2)
+    ax.set_ylabel(name)
+    ax.grid(alpha=0.3)
+
+
+def logged_signals(results: Results, title: str) -> Figure:
+    """Every logged signal of a run against time, a panel each (a plain diagram's figure:
+    without a [study] nothing says which signal is an error, nor its unit)."""
+    names = list(results)
+    figure = Figure(figsize=(7, 1.2 + 1.6 * len(names)), layout="constrained")
+    axes = np.atleast_1d(figure.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0])
+    for ax, name in zip(axes, names, strict=True):
+        _signal_panel(figure, ax, results.t, name, results[name])
+    axes[-1].set_xlabel("time [s]")
+    axes[0].set_title(title)
     return figure

@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,10 +22,12 @@ import numpy as np
 
 from blocks import LtvffError
 from blocks.files import write_text_atomic
+from blocks.system import versions
 
 DEFAULT_T_W = 0.01
 METRIC_KEYS = ("scan_max_abs_e", "scan_rms_e", "scan_max_abs_ma", "scan_max_msd", "max_abs_e")
 TIMING_KEYS = ("build_s", "compile_s", "run_s")
+UNITS = {**dict.fromkeys(METRIC_KEYS, "m"), "Ts": "s", "scan_interval": "s", "timing": "s"}
 _SAMPLE_TOLERANCE = 1e-9  # of a sample: how far a time may sit off the grid and count as on it
 _RATIO_TOLERANCE = 1e-6  # relative: how far T_w / Ts may sit off an integer
 
@@ -167,6 +169,20 @@ def _header(
     }
 
 
+def provenance(
+    overrides: Sequence[Mapping[str, Any]] = (), variant: str | None = None
+) -> dict[str, Any]:
+    """How a document's numbers were made: the overrides (--set, with what each was not
+    applied to), the variant (None: the spec itself), the versions that decide the numbers,
+    and the unit of every quantity (metrics in SI metres, times in seconds)."""
+    return {
+        "overrides": [dict(note) for note in overrides],
+        "variant": variant,
+        "versions": versions(),
+        "units": UNITS,
+    }
+
+
 def metrics_document(
     scenario: str,
     samples: int,
@@ -174,11 +190,16 @@ def metrics_document(
     scan_interval: tuple[float, float],
     timing: Mapping[str, float],
     metrics: Mapping[str, float],
+    overrides: Sequence[Mapping[str, Any]] = (),
+    variant: str | None = None,
 ) -> dict[str, Any]:
-    """The metrics.json document of one run (timing as Results.metadata["timing"] holds it)."""
-    return _header(scenario, samples, Ts, scan_interval, timing) | {
-        "metrics": _exactly(METRIC_KEYS, metrics, "metrics")
-    }
+    """The metrics.json document of one run (timing as Results.metadata["timing"] holds it),
+    with its provenance: the overrides and the variant it ran."""
+    return (
+        _header(scenario, samples, Ts, scan_interval, timing)
+        | provenance(overrides, variant)
+        | {"metrics": _exactly(METRIC_KEYS, metrics, "metrics")}
+    )
 
 
 def comparison_document(
@@ -188,16 +209,22 @@ def comparison_document(
     scan_interval: tuple[float, float],
     timing: Mapping[str, float],
     variants: Mapping[str, Mapping[str, float]],
+    overrides: Sequence[Mapping[str, Any]] = (),
 ) -> dict[str, Any]:
-    """The comparison.json document: the metrics.json header and the metrics of every variant."""
+    """The comparison.json document: the metrics.json header, its provenance (variant None:
+    every variant ran) and the metrics of every variant."""
     if not variants:
         raise LtvffError("needs at least one variant", "variants")
-    return _header(scenario, samples, Ts, scan_interval, timing) | {
-        "variants": {
-            str(name): _exactly(METRIC_KEYS, values, f"variants.{name}")
-            for name, values in variants.items()
+    return (
+        _header(scenario, samples, Ts, scan_interval, timing)
+        | provenance(overrides)
+        | {
+            "variants": {
+                str(name): _exactly(METRIC_KEYS, values, f"variants.{name}")
+                for name, values in variants.items()
+            }
         }
-    }
+    )
 
 
 def write_json(path: str | os.PathLike[str], document: Mapping[str, Any]) -> Path:

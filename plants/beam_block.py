@@ -35,7 +35,7 @@ class BeamBlock(Block):
     A = Param(TABLE_I.A, "cross-section [m^2]")
     rho = Param(TABLE_I.rho, "density [kg/m^3]")
     E = Param(TABLE_I.E, "Young's modulus [Pa]")
-    I = Param(TABLE_I.I, "second moment of area [m^4] (Table I as printed, MODEL.md 7.4)")
+    I = Param(TABLE_I.I, "second moment of area [m^4]: Table I's (docs/model.md section 7.4)")
     c_d = Param(TABLE_I.c_d, "Kelvin-Voigt damping c_d [N m^2 s]", minimum=0.0)
     damping = Param(DAMPING[0], "modal damping", kind="choice", choices=DAMPING)
     damping_ratios = Param(

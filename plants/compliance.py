@@ -1,4 +1,4 @@
-"""Static compliance C(r) of the beam from its quasi-static solution (MODEL.md section 3).
+"""Static compliance C(r) of the beam from its quasi-static solution (docs/model.md section 3).
 
 A unit force at r = 0 accelerates the beam rigidly at a = 1/m, so the flexible part w(r) of the
 deflection carries the distributed inertial load -rhoA a = -1/L:

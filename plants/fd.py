@@ -1,13 +1,13 @@
-"""Finite-difference plant of the damped Euler-Bernoulli beam (MODEL.md sections 1-3, 7.6).
+"""Finite-difference plant of the damped Euler-Bernoulli beam (docs/model.md sections 1, 7.6, 9).
 
 PDE on r in [0, L], N intervals, N + 1 nodes r_j = j h, every FD degree of freedom kept:
     rhoA y_tt + EI y_rrrr + c_d y_trrrr = 0,
 guided end with the actuator force at r = 0 and free end at r = L:
     y_r(0) = 0,  (EI y_rrr + c_d y_trrr)(0) = u,  y_rr(L) = 0,  y_rrr(L) = 0.
 
-Shear boundary condition: the Kelvin-Voigt-consistent one of MODEL.md 7.6, in which the force
-balances the whole internal shear (elastic plus viscous). The paper's EI y_rrr(0) = u would put the
-derivative of u into the viscous ghost-node term (an impulse for a ZOH force) and break the
+Shear boundary condition: the Kelvin-Voigt-consistent one (docs/model.md section 7.6), in which the
+force balances the whole internal shear (elastic plus viscous). The paper's EI y_rrr(0) = u would
+put the derivative of u into the viscous ghost-node term (an impulse for a ZOH force) and break the
 proportional damping; the modal plant is the same either way.
 
 Discretisation: central differences, both ghost nodes at each end eliminated with the central

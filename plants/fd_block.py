@@ -2,9 +2,9 @@
 
 The model is plants.fd's: rhoA y_tt + EI y_rrrr + c_d y_trrrr = 0 on N intervals, lumped mass,
 y_r(0) = 0, y_rr(L) = y_rrr(L) = 0 and the Kelvin-Voigt-consistent shear boundary condition
-(EI y_rrr + c_d y_trrr)(0) = u (MODEL.md 7.6; not the paper's EI y_rrr(0) = u), so momentum is
-conserved exactly: m y_rb'' = u. The rigid body is carried apart (exact ZOH) and only the
-deflection q = y - y_rb is integrated, by one of
+(EI y_rrr + c_d y_trrr)(0) = u (docs/model.md section 7.6; not the paper's EI y_rrr(0) = u), so
+momentum is conserved exactly: m y_rb'' = u. The rigid body is carried apart (exact ZOH) and only
+the deflection q = y - y_rb is integrated, by one of
 
     exact     the exact ZOH of all N FD modes (plants.fd.fd_modal_zoh): exact in time, cheapest;
               any damping (Kelvin-Voigt or modal ratios)

@@ -21,7 +21,7 @@ ComplexArray = NDArray[np.complex128]
 
 
 def _state_matrices(params: BeamParameters, modes: BeamModes) -> tuple[FloatArray, FloatArray]:
-    """A and B for states [y_rb, y_rb', eta_1, eta_1', ...] (MODEL.md section 2)."""
+    """A and B for states [y_rb, y_rb', eta_1, eta_1', ...] (docs/model.md section 2)."""
     blocks = [
         np.array([[0.0, 1.0], [-w * w, -2.0 * z * w]])
         for w, z in zip(modes.omega, modes.zeta, strict=True)

@@ -2,7 +2,7 @@
 
     y_rb'' = u / m,   eta_i'' + 2 zeta_i omega_i eta_i' + omega_i^2 eta_i = omega_i^2 u,
     y(t) = y_rb + sum_i c_i(r_p(t)) eta_i,   c_i(r) = phi_i(0) phi_i(r) / omega_i^2
-(MODEL.md section 2), each 2x2 block discretised exactly (ZOH) at the block's sample time; the
+(docs/model.md section 2), each 2x2 block discretised exactly (ZOH) at the block's sample time; the
 output map is evaluated at the r_p input every sample.
 """
 

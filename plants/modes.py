@@ -1,4 +1,4 @@
-"""Analytic flexible modes of the guided-free beam (MODEL.md section 2), stable for many modes."""
+"""Analytic modes of the guided-free beam (docs/model.md section 2), stable for many modes."""
 
 from __future__ import annotations
 

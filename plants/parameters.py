@@ -1,4 +1,4 @@
-"""Physical parameters of the damped Euler-Bernoulli beam (paper Table I, MODEL.md section 1)."""
+"""Parameters of the damped Euler-Bernoulli beam (paper Table I, docs/model.md section 1)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 
 @dataclass(frozen=True)
 class BeamParameters:
-    """Beam geometry and material; defaults are the paper's Table I (I as printed, MODEL.md 7.4).
+    """Beam geometry and material; defaults: the paper's Table I (I as printed, docs/model.md 7.4).
 
     Boundary conditions (fixed by the model, not parameters): actuator force u at the guided end
     r = 0 (y_r(0) = 0, EI y_rrr(0) = u), free far end r = L (y_rr = y_rrr = 0).

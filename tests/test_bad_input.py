@@ -432,7 +432,7 @@ def test_the_viewer_is_contacted_after_the_files_are_written(base, tmp_path, mon
     )
     url = f"rerun+http://127.0.0.1:{closed_port()}/proxy"
     assert main(["run", str(base), "--python", "--connect", url, "--out", str(out)]) == EXIT_OK
-    assert seen == [["recording.rrd", "results.npz"]]
+    assert len(seen) == 1 and {"recording.rrd", "results.npz", "spec.toml"} <= set(seen[0])
 
 
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")

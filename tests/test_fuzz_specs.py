@@ -144,7 +144,8 @@ def test_any_spec_ends_in_success_or_one_line(data, tmp_path, capsys) -> None:
         return
     commands = [["check", str(spec)]]
     if _short(data):
-        commands.append(["run", str(spec), "--python", "--no-rerun", "--out", str(tmp_path / "o")])
+        out = ["--out", str(tmp_path / "o"), "--force"]  # one folder for every example
+        commands.append(["run", str(spec), "--python", "--no-rerun", *out])
     for args in commands:
         code, err = _outcome(args, capsys)
         _assert_one_line_outcome(code, err, args)

@@ -5,18 +5,24 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 
 
-def test_python_examples_run(tmp_path, monkeypatch):
-    """Every ```python block, in order, in one namespace (as a reader would paste them)."""
+PYTHON_BLOCKS = re.findall(r"```python\n(.*?)```", README, flags=re.S)
+
+
+def test_the_readme_has_python_examples():
+    assert len(PYTHON_BLOCKS) >= 5
+
+
+@pytest.mark.parametrize("index", range(len(PYTHON_BLOCKS)))
+def test_each_python_example_runs_on_its_own(index, tmp_path, monkeypatch):
+    """Every ```python block in a fresh namespace, as a reader pasting just that one would."""
     monkeypatch.chdir(tmp_path)
-    namespace: dict[str, object] = {}
-    blocks = re.findall(r"```python\n(.*?)```", README, flags=re.S)
-    assert len(blocks) >= 3
-    for index, source in enumerate(blocks):
-        exec(compile(source, f"README.md python block {index}", "exec"), namespace)
+    exec(compile(PYTHON_BLOCKS[index], f"README.md python block {index}", "exec"), {})
 
 
 def test_ci_runs_the_readme_test_command_exactly():

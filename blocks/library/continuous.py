@@ -9,29 +9,8 @@ import numpy as np
 from ..errors import BuildError
 from ..params import Param
 from ..registry import register
+from ._systems import check_one_form, matrices_for_spec, system_matrices
 from .discrete import StateSpaceKernels, as_matrices, check_state_space
-
-
-def system_matrices(system: Any) -> tuple[np.ndarray, ...]:
-    """(A, B, C, D) of a scipy.signal LTI system or a python-control StateSpace/TransferFunction."""
-    import scipy.signal  # here, not at import: it costs ~0.8 s of every process's start
-
-    if isinstance(system, scipy.signal.lti):
-        if system.dt is not None:
-            raise BuildError("must be a continuous-time system (dt is set)", "system")
-        ss = system.to_ss()
-        return ss.A, ss.B, ss.C, ss.D
-    module = type(system).__module__ or ""
-    if module.startswith("control"):
-        import control  # optional; the object proves it is installed
-
-        if not control.isctime(system):
-            raise BuildError("must be a continuous-time system (dt is set)", "system")
-        ss = control.ss(system)
-        return np.asarray(ss.A), np.asarray(ss.B), np.asarray(ss.C), np.asarray(ss.D)
-    raise BuildError(
-        f"must be a scipy.signal or python-control system, got {type(system).__name__}", "system"
-    )
 
 
 @register
@@ -39,6 +18,8 @@ class LTI(StateSpaceKernels):
     """A continuous LTI system (A, B, C, D; or num/den; or a system object) run in discrete time.
 
     method `zoh` is exact for inputs held over each sample; `tustin` is the bilinear map.
+    Exactly one form: num, den (or a system) define D too, so a D beside them is refused.
+    A discrete system object goes to a state_space block.
     """
 
     type_name = "lti"
@@ -53,24 +34,25 @@ class LTI(StateSpaceKernels):
     x0 = Param((), "initial state (empty: zeros)", shape=(None,))
 
     def check(self) -> None:
-        given = {
-            "A, B, C, D": self.A.size > 0,
+        forms = {
             "num, den": self.num.size > 0 or self.den.size > 0,
             "system": self.system is not None,
         }
-        if sum(given.values()) != 1:
-            raise BuildError(
-                "give exactly one of: A, B, C, D; num, den; system "
-                f"(given: {', '.join(k for k, v in given.items() if v) or 'none'})",
-                "system",
-            )
+        check_one_form(self, forms)
         check_state_space(*self.continuous())
         self.initial_state()
 
     def continuous(self) -> tuple[np.ndarray, ...]:
         """The continuous-time (A, B, C, D)."""
         if self.system is not None:
-            return as_matrices(*(np.asarray(M) for M in system_matrices(self.system)))
+            matrices, timebase = system_matrices(self.system)
+            if timebase:
+                raise BuildError(
+                    f"must be a continuous-time system, got one sampled at dt = {timebase}: "
+                    "a discrete system goes in a state_space block",
+                    "system",
+                )
+            return as_matrices(*(np.asarray(M) for M in matrices))
         if self.num.size or self.den.size:
             if self.den.size == 0 or self.den[0] == 0:
                 raise BuildError("must have a non-zero leading coefficient", "den")
@@ -91,8 +73,6 @@ class LTI(StateSpaceKernels):
 
     def spec_values(self) -> dict[str, Any]:
         values = super().spec_values()
-        if self.system is not None:
-            A, B, C, D = self.continuous()
-            values.pop("system")
-            values.update(A=A.tolist(), B=B.tolist(), C=C.tolist(), D=D.tolist())
-        return values
+        if self.system is None:
+            return values
+        return matrices_for_spec(values, self.continuous())

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
 import numpy as np
 
 from ..block import Block, kernel
@@ -10,6 +13,7 @@ from ..kernels import assign
 from ..params import Param
 from ..registry import register
 from ._base import Elementwise
+from ._systems import check_one_form, matrices_for_spec, system_matrices
 
 
 @register
@@ -190,18 +194,52 @@ def as_matrices(
 
 @register
 class StateSpace(StateSpaceKernels):
-    """Discrete state space at the block's sample time: x+ = A x + B u, y = C x + D u."""
+    """Discrete state space at the block's sample time: x+ = A x + B u, y = C x + D u.
+
+    A, B, C (D) or a discrete system object (control.sample_system(sys, Ts), scipy.signal.dlti)
+    whose dt is the block's sample time (rate x Ts), or True (any).
+    """
 
     type_name = "state_space"
-    A = Param(doc="state matrix (n x n)", shape=None)
-    B = Param(doc="input matrix (n x m)", shape=None)
-    C = Param(doc="output matrix (p x n)", shape=None)
+    A = Param((), "state matrix (n x n)", shape=None)
+    B = Param((), "input matrix (n x m)", shape=None)
+    C = Param((), "output matrix (p x n)", shape=None)
     D = Param(0.0, "feedthrough (p x m); 0 means none", shape=None)
+    system = Param(None, "a discrete scipy.signal or python-control system object", kind="object")
     x0 = Param((), "initial state (empty: zeros)", shape=(None,))
 
     def check(self) -> None:
-        check_state_space(*self.matrices(1.0))
+        check_one_form(self, {"system": self.system is not None})
+        check_state_space(*self._shapes())
         self.initial_state()
 
+    def discrete(self) -> tuple[tuple[np.ndarray, ...], float | bool]:
+        """(A, B, C, D) and the sample time they hold for (True: any)."""
+        if self.system is None:
+            return as_matrices(self.A, self.B, self.C, self.D), True
+        matrices, timebase = system_matrices(self.system)
+        if not timebase:
+            raise BuildError(
+                "must be a discrete-time system (dt set): a continuous one goes in an lti block",
+                "system",
+            )
+        return as_matrices(*(np.asarray(M) for M in matrices)), timebase
+
+    def _shapes(self) -> tuple[np.ndarray, ...]:
+        return self.discrete()[0]
+
     def matrices(self, dt: float) -> tuple[np.ndarray, ...]:
-        return as_matrices(self.A, self.B, self.C, self.D)
+        matrices, timebase = self.discrete()
+        if timebase is not True and not math.isclose(timebase, dt, rel_tol=1e-9):
+            raise BuildError(
+                f"is sampled at dt = {timebase:g} s but the block runs at {dt:g} s "
+                "(rate x Ts): sample it at the block's rate",
+                "system",
+            )
+        return matrices
+
+    def spec_values(self) -> dict[str, Any]:
+        values = super().spec_values()
+        if self.system is None:
+            return values
+        return matrices_for_spec(values, self._shapes())

@@ -2,8 +2,9 @@
 
 Views are 3D with y up (rerun's 2D views draw y downwards): r along x, the exaggerated
 deflection along y. The rigid-body motion is removed from the beam and shown at true scale in
-a view of its own, as a marker on its track. Frames are drawn at a display rate, decimated
-from the chunks on the run's sample grid.
+a view of its own, as a marker on its track. Frames are drawn at a display rate (default a
+frame every 0.1 ms of simulated time: every sample for Ts >= 0.1 ms), decimated from the
+chunks on the run's sample grid, in columns: one send per entity and chunk.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from .layout import PALETTE, log_static, send, time_column
 BEAM, RIGID = "beam", "rigid"
 _LINE = rr.components.Radius.ui_points(2.0)
 _MARKER = rr.components.Radius.ui_points(6.0)
+_ON_RATE = 1.0 + 1e-9  # a frame interval this close to 1 / rate_hz is on it (rounding of Ts)
 
 
 @dataclass(frozen=True)
@@ -38,14 +40,15 @@ class BeamPoints:
 @dataclass(frozen=True)
 class BeamView:
     """What to draw: `shape` the deflection (rigid motion excluded) at `positions` r [m],
-    multiplied by `exaggeration`; `rigid` the rigid-body position; frames at `rate_hz`."""
+    multiplied by `exaggeration`; `rigid` the rigid-body position; frames at `rate_hz` or
+    faster: every stride-th sample with stride Ts <= 1 / rate_hz, every sample at coarser Ts."""
 
     shape: str
     positions: Sequence[float]
     exaggeration: float
     rigid: str | None = None
     points: Sequence[BeamPoints] = ()
-    rate_hz: float = 100.0
+    rate_hz: float = 1e4
 
     def drawing(self, widths: Mapping[str, int], Ts: float) -> BeamDrawing:
         """Check the view against the run's logged signals (name -> width) and sample time."""
@@ -70,7 +73,7 @@ class BeamView:
             )
         for i, group in enumerate(self.points):
             _check_points(group, widths, f"beam.points[{i}]")
-        stride = max(1, round(1.0 / (self.rate_hz * Ts)))
+        stride = max(1, math.floor(_ON_RATE / (self.rate_hz * Ts)))
         return BeamDrawing(self, positions, stride, Ts, [widths[g.signal] for g in self.points])
 
 
@@ -130,7 +133,7 @@ class BeamDrawing:
         removed = ", rigid motion removed" if self.view.rigid else ""
         beam = rrb.Spatial3DView(
             origin=BEAM,
-            name=f"beam: deflection x {self.view.exaggeration:g}{removed}",
+            name=f"beam: r [m] across, deflection [m] x {self.view.exaggeration:g} up{removed}",
             eye_controls=rrb.EyeControls3D(
                 position=[middle, 0.0, 1.5 * span], look_target=[middle, 0.0, 0.0], eye_up=[0, 1, 0]
             ),
@@ -139,7 +142,9 @@ class BeamDrawing:
             return [beam]
         return [
             beam,
-            rrb.Spatial3DView(origin=RIGID, name=f"rigid body: {self.view.rigid} (true scale)"),
+            rrb.Spatial3DView(
+                origin=RIGID, name=f"rigid-body position {self.view.rigid} [m] (true scale)"
+            ),
         ]
 
     def setup(self, stream: rr.RecordingStream) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -43,28 +44,62 @@ def series_names(signal: str, width: int) -> list[str]:
     return [signal] if width == 1 else [f"{signal}[{i}]" for i in range(width)]
 
 
+@dataclass(frozen=True)
+class Track:
+    """One time-series entity of a recording: `column` of `signal` (None: all of it), its
+    legend `names`, and the `title` of its own plot (None: it goes in its block's plot)."""
+
+    signal: str
+    path: str
+    column: int | None
+    names: list[str]
+    title: str | None
+
+
+def tracks(
+    signal: str, width: int, title: str | None, components: Sequence[tuple[str, str]] | None
+) -> list[Track]:
+    """The entities of one signal: one per declared (name, unit) component, each under the
+    title (or the signal) and named with its unit; else one, named by the title if given."""
+    parent = f"{SIGNALS}/{rr.escape_entity_path_part(title)}" if title else signal_path(signal)
+    if components is None:
+        return [Track(signal, parent, None, series_names(signal, width), title)]
+    return [
+        Track(
+            signal,
+            f"{parent}/{rr.escape_entity_path_part(f'{name} [{unit}]')}",
+            i,
+            [f"{signal}[{i}]"],
+            f"{title or signal} {name} [{unit}]",
+        )
+        for i, (name, unit) in enumerate(components)
+    ]
+
+
 def colours(first: int, count: int) -> list[tuple[int, int, int]]:
     """`count` palette colours starting at series number `first` (cycling)."""
     return [PALETTE[(first + i) % len(PALETTE)] for i in range(count)]
 
 
-def block_panels(signals: Sequence[str]) -> dict[str, list[str]]:
-    """One panel per block ('loop.plant' for 'loop.plant.y'), in the order signals come."""
-    panels: dict[str, list[str]] = {}
-    for signal in signals:
-        panels.setdefault(signal.rpartition(".")[0] or signal, []).append(signal)
+def default_panels(recorded: Sequence[Track]) -> dict[str, list[Track]]:
+    """A plot per titled track, and one per block ('loop.plant' for 'loop.plant.y') for the
+    others, in the order the tracks come."""
+    panels: dict[str, list[Track]] = {}
+    for track in recorded:
+        title = track.title or track.signal.rpartition(".")[0] or track.signal
+        panels.setdefault(title, []).append(track)
     return panels
 
 
-def time_series_view(title: str, signals: Sequence[str]) -> rrb.TimeSeriesView:
-    """A plot of the given signals' series."""
+def time_series_view(title: str, shown: Sequence[Track]) -> rrb.TimeSeriesView:
+    """A plot of the given tracks."""
     return rrb.TimeSeriesView(
-        name=title, origin="/", contents=[f"+ /{signal_path(s)}" for s in signals]
+        name=title, origin="/", contents=[f"+ /{track.path}" for track in shown]
     )
 
 
 def blueprint(
-    panels: Mapping[str, Sequence[str]], spatial: Sequence[rrb.View] = ()
+    panels: Mapping[str, Sequence[Track]], spatial: Sequence[rrb.View] = ()
 ) -> rrb.Blueprint:
     """Time-series panels in a grid on the left, the spatial views stacked on the right."""
     columns: list[rrb.Container] = []

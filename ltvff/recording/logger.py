@@ -22,16 +22,7 @@ from blocks import LtvffError
 from blocks.files import publish, temporary_beside
 
 from .beam import BeamDrawing, BeamView
-from .layout import (
-    block_panels,
-    blueprint,
-    colours,
-    log_static,
-    send,
-    series_names,
-    signal_path,
-    time_column,
-)
+from .layout import Track, blueprint, colours, default_panels, log_static, send, time_column, tracks
 
 if TYPE_CHECKING:
     from blocks import System
@@ -79,14 +70,33 @@ def _check_listening(url: str, key: str) -> None:
         raise LtvffError(f"no rerun viewer at {url} ({exc.strerror or exc})", key) from None
 
 
+def _components(system: System, signal: str) -> tuple[tuple[str, str], ...] | None:
+    """The (name, unit) of each component of a block's vector output, as its block declares
+    them; None when it declares none."""
+    path, _, port = signal.rpartition(".")
+    block = system.blocks.get(path)
+    declared = None if block is None else block.components.get(port)
+    width = system.signals[signal].stop - system.signals[signal].start
+    if declared is not None and len(declared) != width:
+        raise LtvffError(
+            f"block {path!r} declares {len(declared)} components for its {width}-wide {port!r}",
+            "components",
+        )
+    return declared
+
+
 class RerunRecording:
     """Records one run: each chosen signal (default: all logged) as a named, coloured time
     series on the timeline `sim_time`, sent in columns per chunk, and optionally the beam.
+    `titles` names signals for what they are, with their unit ({"err.y": "tracking error e
+    [m]"}): each titled signal is an entity and a plot of that name. A vector output whose
+    block declares its `components` is one entity and plot per component, named with its unit.
 
     Output: an .rrd file at `path` (written beside it and moved into place at the end of the
     run, finished or failed), a viewer it starts (`spawn=True`) or a running one
     (`connect="rerun+http://127.0.0.1:9876/proxy"`). `panels` maps plot titles to signals
-    (default: one plot per block). Each recording has its own rerun.RecordingStream.
+    (default: a plot per titled signal or component, one per block for the others).
+    Each recording has its own rerun.RecordingStream.
     """
 
     def __init__(
@@ -94,6 +104,7 @@ class RerunRecording:
         path: str | os.PathLike[str] | None = None,
         *,
         signals: Sequence[str] | None = None,
+        titles: Mapping[str, str] | None = None,
         beam: BeamView | None = None,
         panels: Mapping[str, Sequence[str]] | None = None,
         spawn: bool = False,
@@ -106,6 +117,7 @@ class RerunRecording:
             raise LtvffError("give a path, spawn=True or connect=URL", "path")
         self.path = None if path is None else Path(path)
         self.signals = None if signals is None else tuple(signals)
+        self.titles = dict(titles or {})
         self.beam = beam
         self.panels = None if panels is None else {t: tuple(s) for t, s in panels.items()}
         self.spawn_port = spawn_port if spawn else None
@@ -113,7 +125,7 @@ class RerunRecording:
         self._used = False
         self._stream: rr.RecordingStream | None = None
         self._partial: Path | None = None
-        self._series: tuple[str, ...] = ()
+        self._tracks: list[Track] = []
         self._drawing: BeamDrawing | None = None
         self._layout: rrb.Blueprint | None = None
         self._recording_id = str(uuid.uuid4())
@@ -129,44 +141,63 @@ class RerunRecording:
         series = self._chosen(
             system.logged if self.signals is None else self.signals, widths, "signals"
         )
-        wanted = block_panels(series) if self.panels is None else self.panels
-        panels = {
-            title: self._chosen(shown, dict.fromkeys(series), f"panels.{title}")
-            for title, shown in wanted.items()
-        }
+        self._chosen(list(self.titles), dict.fromkeys(series), "titles")
+        recorded = self._tracks_of(system, series, widths)
+        if self.panels is None:
+            panels = default_panels(recorded)
+        else:
+            panels = {
+                title: self._shown(
+                    recorded, self._chosen(shown, dict.fromkeys(series), f"panels.{title}")
+                )
+                for title, shown in self.panels.items()
+            }
         drawing = None if self.beam is None else self.beam.drawing(widths, system.Ts)
         stream = rr.RecordingStream(self.application_id, recording_id=self._recording_id)
         if not stream.is_enabled():
             raise LtvffError("rerun is disabled (the environment sets RERUN=off)")
-        self._stream, self._series, self._drawing = stream, series, drawing
+        self._stream, self._tracks, self._drawing = stream, recorded, drawing
         try:
             layout = blueprint(panels, drawing.views() if drawing else ())
-            self._open(stream, system.name, layout, widths)
+            self._open(stream, system.name, layout)
         except BaseException:
             self._close()
             self._discard()
             raise
 
-    def _open(
-        self,
-        stream: rr.RecordingStream,
-        name: str,
-        layout: rrb.Blueprint,
-        widths: Mapping[str, int],
-    ) -> None:
+    def _tracks_of(
+        self, system: System, series: Sequence[str], widths: Mapping[str, int]
+    ) -> list[Track]:
+        """The entities of the chosen signals, under their titles and their blocks' declared
+        components; two signals that would share an entity are refused."""
+        recorded = [
+            track
+            for signal in series
+            for track in tracks(
+                signal, widths[signal], self.titles.get(signal), _components(system, signal)
+            )
+        ]
+        paths = [track.path for track in recorded]
+        for track in recorded:
+            if paths.count(track.path) > 1:
+                raise LtvffError(f"two signals are titled {track.title!r}", "titles")
+        return recorded
+
+    @staticmethod
+    def _shown(recorded: Sequence[Track], signals: Sequence[str]) -> list[Track]:
+        """The tracks of the given signals, in the order the signals are given."""
+        return [track for signal in signals for track in recorded if track.signal == signal]
+
+    def _open(self, stream: rr.RecordingStream, name: str, layout: rrb.Blueprint) -> None:
         """Attach the sinks and log what holds for the whole run: name, layout, styles."""
         stream.send_recording_name(name)
         stream.set_sinks(*self._sinks(stream), default_blueprint=layout)
         self._layout = layout
         first = 0
-        for signal in self._series:
-            names = series_names(signal, widths[signal])
-            log_static(
-                stream,
-                signal_path(signal),
-                rr.SeriesLines(names=names, colors=colours(first, len(names))),
-            )
-            first += len(names)
+        for track in self._tracks:
+            style = rr.SeriesLines(names=track.names, colors=colours(first, len(track.names)))
+            log_static(stream, track.path, style)
+            first += len(track.names)
         if self._drawing is not None:
             self._drawing.setup(stream)
 
@@ -199,8 +230,11 @@ class RerunRecording:
                 "chunk() before start(): hand the recording to System.run or Simulator.advance"
             )
         times = [time_column(t)]
-        for name in self._series:
-            send(self._stream, signal_path(name), times, rr.Scalars.columns(scalars=signals[name]))
+        for track in self._tracks:
+            values = signals[track.signal]
+            if track.column is not None:
+                values = values[:, track.column]
+            send(self._stream, track.path, times, rr.Scalars.columns(scalars=values))
         if self._drawing is not None:
             self._drawing.chunk(self._stream, t, signals)
 

@@ -2,12 +2,14 @@
 draws, their median and range), a heat map over a 2-D grid (a panel per variant), the metric
 against each key of a random sweep, or a bar per variant. Failed runs leave gaps (grey cells
 in a heat map). A variant that does not take a swept key (its rows have no value there) is
-the reference over it: a dashed horizontal line across that axis, a uniform heat map."""
+the reference over it: a dashed horizontal line across that axis, a uniform heat map. Every
+axis says its unit: the metric's nm, a swept key's as its parameter declares it."""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import re
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -17,7 +19,9 @@ from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 from matplotlib.ticker import FormatStrFormatter, NullLocator
 
+from blocks import Spec
 from ltvff.figures import save
+from ltvff.study import block_params
 
 if TYPE_CHECKING:
     from .job import SweepResult
@@ -26,10 +30,44 @@ FIGURE = "sweep.png"
 NM = 1e9
 MAX_TICKS = 10
 PLAIN = FormatStrFormatter("%.3g")
+FIXED_UNITS = {"sim.Ts": "s", "sim.t_end": "s", "study.T_w": "s"}
+# A parameter's unit is the first bracket of its doc that ends a clause ("model resonance
+# [rad/s]; empty: ...", "area [m^4]: Table I's", "on [0, L] [m]"); "[0, L]" is no unit.
+DOC_UNIT = re.compile(r"\[([^\],]+)\](?=\s*(?:$|[;:(]))")
 
 
 def _label(metric: str) -> str:
     return f"{metric} [nm]"
+
+
+def doc_unit(doc: str) -> str | None:
+    """The unit a parameter's doc states (DOC_UNIT), or None when it states none."""
+    match = DOC_UNIT.search(doc)
+    return match.group(1) if match else None
+
+
+def key_unit(specs: Iterable[Spec], key: str) -> str | None:
+    """The unit of a swept key: sim and study times in s, a block parameter's from the doc of
+    the first of `specs` (the swept variants) that declares it; None when unknown."""
+    if key in FIXED_UNITS:
+        return FIXED_UNITS[key]
+    for spec in specs:
+        _, declared = block_params(spec, key)
+        param = (declared or {}).get(key.split(".")[-1])
+        if param is not None:
+            return doc_unit(param.doc)
+    return None
+
+
+def axis_units(specs: Iterable[Spec], keys: Iterable[str]) -> dict[str, str]:
+    """The known unit of each of `keys` (key_unit); unknown keys are left out."""
+    specs = list(specs)
+    return {key: unit for key in keys if (unit := key_unit(specs, key)) is not None}
+
+
+def _key_label(key: str, units: Mapping[str, str]) -> str:
+    """An axis label for a swept key: with its unit when known, never a guessed one."""
+    return f"{key} [{units[key]}]" if key in units else key
 
 
 def _numeric(values: Sequence[Any]) -> bool:
@@ -66,10 +104,10 @@ def _by_variant(result: SweepResult) -> dict[str | None, list[dict[str, Any]]]:
     return groups
 
 
-def _x_positions(ax: Axes, values: Sequence[Any], key: str) -> np.ndarray:
+def _x_positions(ax: Axes, values: Sequence[Any], label: str) -> np.ndarray:
     """Numbers on the x axis when the values are numbers (log when they span 100x), else
     one tick per value."""
-    ax.set_xlabel(key)
+    ax.set_xlabel(label)
     if _numeric(values):
         if min(values) > 0 and max(values) >= 100 * min(values):
             ax.set_xscale("log")
@@ -79,14 +117,14 @@ def _x_positions(ax: Axes, values: Sequence[Any], key: str) -> np.ndarray:
     return positions
 
 
-def _line(result: SweepResult) -> Figure:
+def _line(result: SweepResult, units: Mapping[str, str]) -> Figure:
     """The metric against the one grid axis, a line per variant; with random draws, the
     median over the draws and their range shaded (robustness of each grid point)."""
     plan = result.plan
     axis, metric = plan.grid[0], plan.metric
     figure = Figure(figsize=(7, 4.2), layout="constrained")
     ax = figure.add_subplot()
-    x = _x_positions(ax, axis.values, axis.key)
+    x = _x_positions(ax, axis.values, _key_label(axis.key, units))
     for variant, rows in _by_variant(result).items():
         at = [_at(rows, axis.key, v) for v in axis.values]
         reference = _reference(rows, axis.key)
@@ -111,7 +149,7 @@ def _line(result: SweepResult) -> Figure:
     return figure
 
 
-def _heat_map(result: SweepResult) -> Figure:
+def _heat_map(result: SweepResult, units: Mapping[str, str]) -> Figure:
     first, second = result.plan.grid
     metric = result.plan.metric
     groups = _by_variant(result)
@@ -132,8 +170,8 @@ def _heat_map(result: SweepResult) -> Figure:
         mesh = ax.pcolormesh(table, norm=norm, cmap="viridis")
         _ticks(ax.set_xticks, first.values)
         _ticks(ax.set_yticks, second.values)
-        ax.set_xlabel(first.key)
-        ax.set_ylabel(second.key)
+        ax.set_xlabel(_key_label(first.key, units))
+        ax.set_ylabel(_key_label(second.key, units))
         ax.set_title(variant or metric, fontsize=9)
         if table.size <= 144:
             for (row, col), value in np.ndenumerate(table):
@@ -167,7 +205,7 @@ def _tick(value: Any) -> str:
     return f"{value:.4g}" if isinstance(value, float) else str(value)
 
 
-def _scatter(result: SweepResult) -> Figure:
+def _scatter(result: SweepResult, units: Mapping[str, str]) -> Figure:
     axes, metric = result.plan.random, result.plan.metric
     figure = Figure(figsize=(4.2 * len(axes) + 1, 4), layout="constrained")
     for i, axis in enumerate(axes):
@@ -187,7 +225,7 @@ def _scatter(result: SweepResult) -> Figure:
             )
         ax.set_xscale("log" if axis.log else "linear")
         ax.set_yscale("log")
-        ax.set_xlabel(axis.key)
+        ax.set_xlabel(_key_label(axis.key, units))
         ax.grid(True, which="both", alpha=0.3)
     figure.axes[0].set_ylabel(_label(metric))
     figure.axes[0].legend(fontsize=8)
@@ -203,24 +241,26 @@ def _bars(result: SweepResult) -> Figure:
     ax.bar([str(v) for v in groups], heights)
     ax.set_yscale("log")
     ax.set_ylabel(_label(metric))
+    ax.set_xlabel("variant")
     ax.tick_params(axis="x", labelrotation=30)
     return figure
 
 
-def sweep_figure(result: SweepResult) -> Figure | None:
+def sweep_figure(result: SweepResult, units: Mapping[str, str] | None = None) -> Figure | None:
     """The figure that suits the sweep's shape, or None (3+ grid axes, 2 with random draws,
-    or no finished run)."""
+    or no finished run); `units`: of the swept keys (axis_units), for the axis labels."""
+    units = units or {}
     plan = result.plan
     if not any(row["status"] == "ok" for row in result.rows):
         return None
     if not plan.grid:
-        return _scatter(result) if plan.random else _bars(result)
+        return _scatter(result, units) if plan.random else _bars(result)
     if len(plan.grid) == 1:
-        return _line(result)
-    return _heat_map(result) if len(plan.grid) == 2 and not plan.random else None
+        return _line(result, units)
+    return _heat_map(result, units) if len(plan.grid) == 2 and not plan.random else None
 
 
-def save_sweep_figure(result: SweepResult) -> Path | None:
+def save_sweep_figure(result: SweepResult, units: Mapping[str, str] | None = None) -> Path | None:
     """sweep.png in the sweep's folder, when the sweep has a figure."""
-    figure = sweep_figure(result)
+    figure = sweep_figure(result, units)
     return None if figure is None else save(figure, result.out / FIGURE)

@@ -16,6 +16,9 @@ from typing import Any
 import numpy as np
 
 from blocks import BuildError, LtvffError, Spec
+from blocks.system import versions
+from ltvff.metrics import METRIC_KEYS
+from ltvff.outputs import claim_folder, named, write_spec
 from ltvff.study import (
     Variant,
     check_study,
@@ -30,10 +33,10 @@ from ltvff.study import (
 from .compose import sweep_plan
 from .executors import Executor, Processes
 from .keys import numeric_key, value_problem
-from .plan import PlannedRun, RandomAxis, SweepPlan
+from .plan import SWEEP_KEYS, PlannedRun, RandomAxis, SweepPlan
 from .progress import SweepProgress
 from .store import SweepStore, spec_digest
-from .worker import OUTCOME_COLUMNS, SweepBase
+from .worker import OUTCOME_COLUMNS, TIMING_COLUMNS, SweepBase
 
 BEST = 5
 STUDY_NEEDED = (
@@ -42,6 +45,7 @@ STUDY_NEEDED = (
 )
 RESULTS_FOLDER = "results"
 BEST_SPEC = "best.toml"  # `ltvff run` of it repeats the best run, with its recording
+UNITS = {**dict.fromkeys(METRIC_KEYS, "m"), **dict.fromkeys(TIMING_COLUMNS, "s")}  # runs.csv's
 
 
 @dataclass
@@ -181,8 +185,11 @@ def run_sweep(
     progress: bool | None = None,
     report: Callable[[str], None] = print,
     save_results: bool = False,
+    force: bool = False,
 ) -> SweepResult:
     """Run every planned run not already finished in `out`; rows written as they arrive.
+    `out` is checked first (claim_folder: a folder of another spec is refused, unless `force`,
+    which starts it afresh); spec.toml is the spec with this plan as its [sweep].
     save_results: each run's results.npz in out/results/KEY.npz (a remote Dask cluster must
     see the same folder)."""
     started = time.perf_counter()
@@ -193,6 +200,8 @@ def run_sweep(
     for line in override_lines(note for note in notes if note["not_applied"]):
         report(line)
     executor = executor or Processes()
+    resolved = _resolved(spec, plan)
+    claim_folder(Path(out), resolved, "sweep", force, ignored=("sweep",))
     store = SweepStore(Path(out), columns(plan, save_results))
     finished = store.open(
         {
@@ -202,10 +211,14 @@ def run_sweep(
             "spec_digest": spec_digest(spec.data, mode),
             "plan": plan.describe(),
             "overrides": notes,
+            "units": UNITS,
+            "versions": versions(),
             "spec": spec.data,
         },
         {run.key: run.index for run in plan.runs},
+        fresh=force,
     )
+    write_spec(Path(out), resolved, "sweep")
     todo = [run for run in plan.runs if run.key not in finished]
     resumed = len(plan.runs) - len(todo)
     if resumed:
@@ -225,27 +238,50 @@ def run_sweep(
     result = SweepResult(
         plan, rows, store.out, files, resumed, time.perf_counter() - started, executor.workers
     )
-    from .figures import save_sweep_figure
+    from .figures import axis_units, save_sweep_figure
 
-    figure = save_sweep_figure(result)
+    units = axis_units((v.spec for v in _swept(base, plan).values()), plan.keys)
+    figure = save_sweep_figure(result, units)
     if figure is not None:
         result.files.append(figure)
     best = _write_best(base, plan, result)
     if best is not None:
         result.files.append(best)
+    else:
+        (result.out / BEST_SPEC).unlink(missing_ok=True)  # a previous sweep's best: not this one
     report(summary(result))
     return result
 
 
+def _plan_table(plan: SweepPlan) -> dict[str, Any]:
+    """The plan as a [sweep] table, which sweep_plan reads back as the same plan."""
+    described = plan.describe()
+    return {key: described[key] for key in SWEEP_KEYS if described[key] not in (None, [], {})}
+
+
+def _resolved(spec: Spec, plan: SweepPlan) -> Spec:
+    """The spec.toml of a sweep: the spec (--set applied) named for its folder, with the plan
+    as its [sweep], so that `ltvff sweep spec.toml` runs this sweep again."""
+    resolved = named(spec, spec.name, "sim.name")
+    resolved.data["sweep"] = _plan_table(plan)
+    return resolved
+
+
 def _write_best(base: SweepBase, plan: SweepPlan, result: SweepResult) -> Path | None:
-    """best.toml: the spec of the best run, without its [sweep], for `ltvff run`."""
+    """best.toml: the spec of the best run, without its [sweep], for `ltvff run`; named
+    <scenario>_best, so that its run writes out/<scenario>_best, not over out/<scenario>."""
     best = result.best(1)
     if not best:
         return None
     run = next(run for run in plan.runs if run.key == best[0]["key"])
     spec = base.spec_for(run)
     spec.data.pop("sweep", None)
-    return spec.write(result.out / BEST_SPEC)
+    return named(spec, best_name(spec), "sim.name").write(result.out / BEST_SPEC)
+
+
+def best_name(spec: Spec) -> str:
+    """The name best.toml gives its spec: <scenario>_best."""
+    return f"{spec.name}_best"
 
 
 def _values_text(row: dict[str, Any], plan: SweepPlan) -> str:

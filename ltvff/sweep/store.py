@@ -26,8 +26,10 @@ REWRITE_SHARE = 0.05  # of the parent's time, at most, spent rewriting tables of
 
 
 def spec_digest(data: Mapping[str, Any], mode: str) -> str:
-    """What decides a run's numbers besides its own values: the spec and the mode."""
-    text = json.dumps({"spec": data, "mode": mode}, sort_keys=True, default=repr)
+    """What decides a run's numbers besides its own values: the spec (its [sweep], the plan,
+    aside) and the mode."""
+    spec = {key: value for key, value in data.items() if key != "sweep"}
+    text = json.dumps({"spec": spec, "mode": mode}, sort_keys=True, default=repr)
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
@@ -48,11 +50,17 @@ class SweepStore:
         self._journal: io.TextIOWrapper | None = None
         self._next_write = 0.0
 
-    def open(self, manifest: dict[str, Any], plan: Mapping[str, int]) -> dict[str, dict[str, Any]]:
+    def open(
+        self, manifest: dict[str, Any], plan: Mapping[str, int], fresh: bool = False
+    ) -> dict[str, dict[str, Any]]:
         """Start or resume: the finished rows already in `out` of the runs in `plan` (run key
-        -> index), same spec and mode only. Rows of other plans stay in the journal only."""
+        -> index), same spec and mode only. Rows of other plans stay in the journal only.
+        fresh: start over, the files of a sweep already there removed."""
         self.out.mkdir(parents=True, exist_ok=True)
         previous = self.out / MANIFEST
+        if fresh:
+            for name in (MANIFEST, JOURNAL, CSV, PARQUET):
+                (self.out / name).unlink(missing_ok=True)
         if previous.exists():
             try:
                 old = json.loads(previous.read_text())

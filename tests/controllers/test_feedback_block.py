@@ -125,14 +125,14 @@ def test_default_loop_builds_without_warning() -> None:
 @pytest.mark.parametrize(
     ("values", "key"),
     [
-        ({"kp": 1.0}, "ki"),
+        ({"kd": 1.0}, "derivative_pole"),
         ({"mass": -1.0}, "mass"),
         ({"lowpass_damping": 0.0}, "lowpass_damping"),
         ({**EXPLICIT, "derivative_pole": -1.0}, "derivative_pole"),
     ],
 )
 def test_invalid_gains_name_the_parameter(values: dict[str, float], key: str) -> None:
-    """Partial explicit gains, a non-physical mass or corner: a BuildError keyed by the name."""
+    """kd without its pole, a non-physical mass or corner: a BuildError keyed by the name."""
     with pytest.raises(BuildError) as error:
         PID(**values)
     assert error.value.key == key

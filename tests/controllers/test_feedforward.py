@@ -1,8 +1,8 @@
-"""Feedforward laws against the plants they invert (MODEL.md sections 3-5, 6b, 7.3).
+"""Feedforward laws against the plants they invert (docs/model.md sections 3-5, 6b, 7.3).
 
 The sharp test of an inverse: the model it inverts, simulated independently by solve_ivp and
 driven by the feedforward force, must reproduce y_d. The reference is the default scenario's
-snap profile (MODEL.md section 8), built here by exact integration of its constant-snap phases.
+snap profile (docs/model.md section 8), built here by exact integration of its constant-snap phases.
 """
 
 from __future__ import annotations
@@ -53,13 +53,13 @@ FAR_R0 = 0.25  # a POI reaching r_p = 0.5 m, beyond the zero of C at about 0.32 
 
 
 def eq22(r: np.ndarray | float, derivative: int = 0) -> np.ndarray | float:
-    """MODEL.md eq. (22) for the default beam [m/N], or its r-derivative."""
+    """docs/model.md section 3 (eq. 22) for the default beam [m/N], or its r-derivative."""
     coefficients = 1e-6 * np.array([81 / 1250, 0.0, -9 / 10, 1.0, -10 / 24])
     return np.polynomial.Polynomial(coefficients).deriv(derivative)(r)
 
 
 def scenario_table() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Phase table of MODEL.md section 8: s = 1e5, t_s = t_j = 5 ms, t_a = 10 ms, t_v = 0.2 s."""
+    """Phase table of docs/model.md 8: s = 1e5, t_s = t_j = 5 ms, t_a = 10 ms, t_v = 0.2 s."""
     ramp = [(5e-3, 1), (5e-3, 0), (5e-3, -1), (10e-3, 0), (5e-3, -1), (5e-3, 0), (5e-3, 1)]
     phases = [*ramp, (0.2, 0), *((dt, -sign) for dt, sign in ramp)]
     durations = np.array([dt for dt, _ in phases])
@@ -199,7 +199,7 @@ def test_inverse_recovers_the_reference(law: int) -> None:
 
 
 def test_printed_k1_does_not_recover_the_reference() -> None:
-    """The paper's printed k1 (MODEL.md 7.3) is not the inverse: y misses y_d grossly."""
+    """The paper's printed k1 (docs/model.md 7.3) is not the inverse: y misses y_d grossly."""
     error, flexible = _recovery_error(RESONANT_PRINTED_K1, 0.03)
     assert error > 0.1 * flexible
 

@@ -1,8 +1,8 @@
 """Feedforward blocks in diagrams: the laws they wrap, ZOH advance, inverses, build-time checks.
 
-Independent references: MODEL.md's closed-form C(r) (eq. 22), the POI formula, the planner's
-evaluate(), and for the inverses the model each one inverts, driven by the block's force held
-over every sample (ZOH) and propagated exactly by matrix exponentials, read mid-sample.
+Independent references: the closed-form C(r) of docs/model.md section 3 (eq. 22), the POI formula,
+the planner's evaluate(), and for the inverses the model each one inverts, driven by the block's
+force held over every sample (ZOH) and propagated exactly by matrix exponentials, read mid-sample.
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ FEEDFORWARD = {
 
 
 def eq22(r: np.ndarray | float) -> np.ndarray | float:
-    """C(r) of the default beam, MODEL.md eq. (22) [m/N]."""
+    """C(r) of the default beam, docs/model.md section 3 (eq. 22) [m/N]."""
     return 1e-6 * (-(10 / 24) * r**4 + r**3 - (9 / 10) * r**2 + 81 / 1250)
 
 

@@ -1,4 +1,4 @@
-"""Margins of the sampled default loop against independent computations (MODEL.md 6, 6b, 8).
+"""Margins of the sampled default loop against independent computations (docs/model.md 6.2, 6b, 8).
 
 Independent references: python-control on the same loop (skipped when absent), and scipy alone:
 each mode ZOH-discretised as its own second-order transfer function and summed, the controller

@@ -1,4 +1,7 @@
-"""The loop-shaped PID against the loop-shaping formulas and scipy's bilinear map (MODEL.md 8)."""
+"""The loop-shaped PID against the loop-shaping formulas and scipy's bilinear map.
+
+The formulas: docs/model.md sections 6.2 and 8.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The snap-limited setpoint (MODEL.md sections 6 and 8): bounds, exactness, optimality."""
+"""The snap-limited setpoint (docs/model.md sections 6.1 and 8): bounds, exactness, optimality."""
 
 from __future__ import annotations
 
@@ -128,7 +128,7 @@ def _assert_continuous(plan: SnapProfile | ScanSequence, peaks: np.ndarray) -> N
 
 @pytest.mark.parametrize("Ts", [None, TS])
 def test_default_scenario_segment_times(Ts: float | None) -> None:
-    """MODEL.md section 8: snap 5 ms, jerk 5 ms, acceleration 10 ms, scan 0.2 s, end 0.29 s."""
+    """docs/model.md section 8: snap 5 ms, jerk 5 ms, acceleration 10 ms, scan 0.2 s, end 0.29 s."""
     profile = plan_snap_profile(**DEFAULT, t0=0.01, Ts=Ts)
     durations = (profile.t_s, profile.t_j, profile.t_a, profile.t_v)
     np.testing.assert_allclose(durations, (5e-3, 5e-3, 10e-3, 0.2), rtol=1e-12)

@@ -1,4 +1,4 @@
-"""The static compliance against eq. (22), its own ODE and the modal sum (MODEL.md section 3)."""
+"""The static compliance against eq. (22), its own ODE and the modal sum (docs/model.md 3)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ R = np.linspace(0.0, PARAMS.L, 601)
 
 
 def eq22(r: np.ndarray) -> np.ndarray:
-    """MODEL.md eq. (22) for the default beam [m/N]."""
+    """docs/model.md section 3 (eq. 22) for the default beam [m/N]."""
     return 1e-6 * (-(10 / 24) * r**4 + r**3 - (9 / 10) * r**2 + 81 / 1250)
 
 

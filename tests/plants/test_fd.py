@@ -1,4 +1,4 @@
-"""Finite-difference beam plant checked against the mathematics (MODEL.md sections 1-3)."""
+"""Finite-difference beam plant checked against the mathematics (docs/model.md sections 1-3, 9)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Frozen-POI LTI models against the closed-form transfer G(s, r) (MODEL.md section 2)."""
+"""Frozen-POI LTI models against the closed-form transfer G(s, r) (docs/model.md section 2)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The analytic modes against the mathematics of the guided-free beam (MODEL.md section 2)."""
+"""The analytic modes against the mathematics of the guided-free beam (docs/model.md section 2)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ PUBLISHED_BETA_L = [2.3650, 5.4978, 8.6394, 11.7810, 14.9226]
 
 
 def test_first_wavenumbers_match_published_values() -> None:
-    """beta_i L as printed in the paper and MODEL.md, to their four decimals."""
+    """beta_i L as printed in the paper and docs/model.md section 2, to their four decimals."""
     beta_l = modal_wavenumbers(PARAMS, 5) * PARAMS.L
     np.testing.assert_allclose(beta_l, PUBLISHED_BETA_L, atol=5e-5)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import tomllib
 
 import pytest
 
@@ -12,6 +13,7 @@ from ltvff.metrics import METRIC_KEYS
 
 SHORT = ["--set", "blocks.setpoint.distance=0.01", "--set", "sim.t_end=0.15"]
 HEADER = {"scenario", "samples", "Ts", "scan_interval", "timing"}
+PROVENANCE = {"overrides", "variant", "versions", "units"}
 TIMING = {"build_s", "compile_s", "run_s"}
 
 
@@ -25,6 +27,7 @@ def compared(tmp_path_factory):
 def test_run_writes_every_file_with_the_schema(tmp_path):
     assert main(["run", *SHORT, "--out", str(tmp_path)]) == EXIT_OK
     for name in (
+        "spec.toml",
         "results.npz",
         "metrics.json",
         "recording.rrd",
@@ -35,7 +38,7 @@ def test_run_writes_every_file_with_the_schema(tmp_path):
     ):
         assert (tmp_path / name).stat().st_size > 0, name
     document = json.loads((tmp_path / "metrics.json").read_text())
-    assert set(document) == HEADER | {"metrics"}
+    assert set(document) == HEADER | PROVENANCE | {"metrics"}
     assert document["scenario"] == "paper" and document["samples"] == 1500
     assert set(document["timing"]) == TIMING and set(document["metrics"]) == set(METRIC_KEYS)
     t0, t1 = document["scan_interval"]
@@ -45,7 +48,9 @@ def test_run_writes_every_file_with_the_schema(tmp_path):
 
 def test_compare_writes_the_table_and_the_figures(compared):
     out, document = compared
-    assert set(document) == HEADER | {"variants", "overrides"}
+    assert set(document) == HEADER | PROVENANCE | {"variants"}
+    assert document["variant"] is None  # every variant ran
+    assert tomllib.loads((out / "spec.toml").read_text())["sim"]["t_end"] == 0.15
     assert document["overrides"] == [
         {"set": "blocks.setpoint.distance=0.01", "not_applied": {}},
         {"set": "sim.t_end=0.15", "not_applied": {}},
@@ -72,6 +77,14 @@ def test_variants_rank_as_the_paper_says(compared):
     scan = {name: m["scan_max_abs_e"] for name, m in compared[1]["variants"].items()}
     assert scan["resonant_ltv"] < scan["snap_lti"] < scan["acc"] < scan["none"]
     assert scan["resonant_ltv_printed"] > scan["resonant_ltv"]
+
+
+def test_run_variant_measures_what_compare_measures_of_it(compared, tmp_path):
+    """`ltvff run --variant NAME` runs the variant compare runs: the same numbers."""
+    assert main(["run", *SHORT, "--variant", "snap_lti", "--no-rerun", "--out", str(tmp_path)]) == 0
+    document = json.loads((tmp_path / "metrics.json").read_text())
+    assert document["variant"] == "snap_lti"
+    assert document["metrics"] == compared[1]["variants"]["snap_lti"]
 
 
 @pytest.mark.parametrize(

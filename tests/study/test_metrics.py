@@ -166,6 +166,9 @@ def test_bad_signals_are_named(t: np.ndarray, e: np.ndarray, key: str) -> None:
     assert info.value.key == key
 
 
+HEAD = ["scenario", "samples", "Ts", "scan_interval", "timing"]
+
+
 def sample_metrics(scale: float = 1.0) -> dict[str, float]:
     return {k: scale * (i + 1) * 1e-9 for i, k in enumerate(METRIC_KEYS)}
 
@@ -177,7 +180,9 @@ def test_metrics_document_has_the_schema_of_the_issue(tmp_path) -> None:
     path = write_json(tmp_path / "out" / "metrics.json", document)
     read = json.loads(path.read_text())
     assert read == document
-    assert list(read) == ["scenario", "samples", "Ts", "scan_interval", "timing", "metrics"]
+    assert list(read) == [*HEAD, "overrides", "variant", "versions", "units", "metrics"]
+    assert read["overrides"] == [] and read["variant"] is None
+    assert read["units"] == {**dict.fromkeys(METRIC_KEYS, "m"), **dict.fromkeys(HEAD[2:], "s")}
     assert read["samples"] == 3400 and read["scan_interval"] == [0.04, 0.24]
     assert read["timing"] == TIMING
     assert list(read["metrics"]) == list(METRIC_KEYS)
@@ -188,7 +193,7 @@ def test_comparison_document_has_the_header_and_every_variant(tmp_path) -> None:
     variants = {"none": sample_metrics(10.0), "resonant_ltv": sample_metrics()}
     document = comparison_document("paper", 3400, 1e-4, (0.04, 0.24), TIMING, variants)
     read = json.loads(write_json(tmp_path / "comparison.json", document).read_text())
-    assert list(read) == ["scenario", "samples", "Ts", "scan_interval", "timing", "variants"]
+    assert list(read) == [*HEAD, "overrides", "variant", "versions", "units", "variants"]
     assert read["variants"] == variants
 
 

@@ -16,7 +16,9 @@ import pytest
 import rerun as rr
 
 from blocks import Diagram, LtvffError, Results, SimulationError, System
+from ltvff.jobs import _recording
 from ltvff.recording import BeamPoints, BeamView, RerunRecording
+from ltvff.study import load_scenario, study_settings
 from tests.study.rrd import Recorded, read_rrd
 
 Ts = 1e-3
@@ -146,8 +148,8 @@ def test_the_blueprint_lays_out_plots_and_the_beam_on_sim_time(run) -> None:
         "rb": "TimeSeries",
         "poi": "TimeSeries",
         "sensors": "TimeSeries",
-        "beam: deflection x 10000, rigid motion removed": "3D",
-        "rigid body: rb.y (true scale)": "3D",
+        "beam: r [m] across, deflection [m] x 10000 up, rigid motion removed": "3D",
+        "rigid-body position rb.y [m] (true scale)": "3D",
     }
     assert blueprint.static["/time_panel"]["TimePanelBlueprint:timeline"] == ["sim_time"]
 
@@ -164,6 +166,17 @@ def test_chosen_signals_and_panels(system: System, tmp_path: Path) -> None:
     assert views == {"errors": "TimeSeries", "shapes": "TimeSeries"}
 
 
+def test_beam_frames_are_never_further_apart_than_one_over_the_rate(
+    system: System, tmp_path: Path
+) -> None:
+    for rate_hz, stride in ((600.0, 1), (400.0, 2), (50.0, 20)):  # 1 / (rate Ts): 1.7, 2.5, 20
+        path = tmp_path / f"beam{rate_hz:g}.rrd"
+        beam = BeamView("shape.y", R, 1e3, rate_hz=rate_hz)
+        system.run(samples=100, loggers=[RerunRecording(path, signals=[], beam=beam)])
+        times = read_rrd(path).times["/beam/shape"]
+        np.testing.assert_array_equal(times, nanoseconds(np.arange(0, 100, stride)))
+
+
 def test_the_beam_alone_without_rigid_motion(system: System, tmp_path: Path) -> None:
     path = tmp_path / "beam.rrd"
     beam = BeamView("shape.y", R, 1e3, points=[BeamPoints("g.y", "poi.y")], rate_hz=1e6)
@@ -173,7 +186,44 @@ def test_the_beam_alone_without_rigid_motion(system: System, tmp_path: Path) -> 
     poi = recorded.values("/beam/points/g.y", "Points3D:positions")
     np.testing.assert_allclose(poi[:, 0, 1], 1e3 * results["g.y"], rtol=1e-6)  # as given
     views = view_names(read_rrd(path, blueprint=True))
-    assert views == {"beam: deflection x 1000": "3D"}
+    assert views == {"beam: r [m] across, deflection [m] x 1000 up": "3D"}
+
+
+def view_contents(blueprint: Recorded) -> dict[str, list[str]]:
+    """Display name -> the entities each view shows (its '+ /path' queries)."""
+    contents = {}
+    for path, values in blueprint.static.items():
+        if "ViewBlueprint:display_name" in values:
+            queries = blueprint.static[f"{path}/ViewContents"]["ViewContents:query"]
+            contents[values["ViewBlueprint:display_name"][0]] = [
+                q.removeprefix("+ ") for q in queries
+            ]
+    return contents
+
+
+def test_titled_signals_are_entities_and_plots_of_their_own(system: System, tmp_path: Path) -> None:
+    path = tmp_path / "titled.rrd"
+    titles = {"g.y": "gain output [m]"}
+    results = system.run(
+        samples=100, loggers=[RerunRecording(path, signals=["g.y", "shape.y"], titles=titles)]
+    )
+    recorded = read_rrd(path)
+    entity = "/signals/gain\\ output\\ \\[m\\]"  # rerun's escaping of spaces and brackets
+    assert set(recorded.times) == {entity, "/signals/shape/y"}
+    np.testing.assert_array_equal(recorded.values(entity, SCALARS)[:, 0], results["g.y"])
+    assert recorded.static[entity]["SeriesLines:names"] == ["g.y"]  # the signal it is
+    contents = view_contents(read_rrd(path, blueprint=True))
+    assert contents == {"gain output [m]": [entity], "shape": ["/signals/shape/y"]}
+
+
+def test_declared_components_must_match_the_output(
+    system: System, tmp_path: Path, monkeypatch
+) -> None:
+    constant = type(system.blocks["sensors"])  # a 2-wide output declaring one component
+    monkeypatch.setattr(constant, "components", {"y": (("position", "m"),)})
+    with pytest.raises(LtvffError, match="declares 1 components for its 2-wide 'y'") as info:
+        system.run(samples=10, loggers=[RerunRecording(tmp_path / "r.rrd")])
+    assert info.value.key == "components"
 
 
 def test_synthetic_chunks_of_scalar_and_vector_signals(system: System, tmp_path: Path) -> None:
@@ -259,6 +309,8 @@ def beam(**changes) -> BeamView:
     [
         ({"signals": ["nope.y"]}, "signals"),
         ({"signals": ["shape.y"], "panels": {"errors": ["shape.y", "rb.y"]}}, "panels.errors"),
+        ({"signals": ["g.y"], "titles": {"src.y": "source [m]"}}, "titles"),
+        ({"titles": {"src.y": "sine [m]", "g.y": "sine [m]"}}, "titles"),
         ({"beam": beam(shape="nope.y")}, "beam.shape"),
         ({"beam": beam(positions=R[:-1])}, "beam.positions"),
         ({"beam": beam(exaggeration=0.0)}, "beam.exaggeration"),
@@ -291,6 +343,88 @@ def test_outputs_must_be_given_once_and_a_recording_records_one_run(
     system.run(samples=10, loggers=[recording])
     with pytest.raises(LtvffError, match="one run"):
         system.run(samples=10, loggers=[recording])
+
+
+@pytest.fixture(scope="module")
+def paper(tmp_path_factory) -> tuple[Results, Recorded, Recorded]:
+    """The paper scenario recorded as `ltvff run` records it (3400 samples at Ts = 0.1 ms)."""
+    spec = load_scenario()
+    system = spec.build()
+    path = tmp_path_factory.mktemp("paper") / "recording.rrd"
+    loggers = _recording(study_settings(spec), path, [])(system)
+    results = system.run(t_end=spec.sim()["t_end"], loggers=loggers, progress=False)
+    return results, read_rrd(path), read_rrd(path, blueprint=True)
+
+
+def escaped(name: str) -> str:
+    """An entity path part as rerun escapes it (spaces, brackets, slashes, commas)."""
+    return "".join("\\" + c if c in " []/^," else c for c in name)
+
+
+SETPOINT = (
+    "position [m]",
+    "velocity [m/s]",
+    "acceleration [m/s^2]",
+    "jerk [m/s^3]",
+    "snap [m/s^4]",
+)
+
+
+def test_the_setpoint_is_one_plot_per_component_with_its_unit(paper) -> None:
+    results, recorded, blueprint = paper
+    contents = view_contents(blueprint)
+    for i, component in enumerate(SETPOINT):
+        entity = f"/signals/setpoint/{escaped(component)}"
+        np.testing.assert_array_equal(
+            recorded.values(entity, SCALARS)[:, 0], results["setpoint.ref"][:, i]
+        )
+        assert recorded.static[entity]["SeriesLines:names"] == [f"setpoint.ref[{i}]"]
+        assert contents[f"setpoint {component}"] == [entity]  # a plot of its own
+    assert not any(e.startswith("/signals/setpoint/ref") for e in recorded.times)
+
+
+def test_the_beam_is_drawn_every_sample_with_the_poi_moving_along(paper) -> None:
+    results, recorded, _ = paper
+    every = np.rint(results.t * 1e9).astype(np.int64)
+    assert results.samples == 3400
+    for entity in ("/beam/shape", "/beam/points/POI", "/rigid/body"):
+        np.testing.assert_array_equal(recorded.times[entity], every)
+    poi = recorded.values("/beam/points/POI", "Points3D:positions")[:, 0]
+    np.testing.assert_allclose(poi[:, 0], results["poi.r_p"], rtol=1e-6, atol=1e-7)  # r along x
+    assert np.ptp(poi[:, 0]) > 0.15  # r_p = 0.1 + ... sweeps along the beam
+    deflection = 2e5 * (results["plant.y"] - results["plant.y_rb"])
+    np.testing.assert_allclose(poi[:, 1], deflection, rtol=1e-5, atol=1e-6)
+
+
+def test_the_study_signals_are_named_for_what_they_are_with_units(paper) -> None:
+    results, recorded, blueprint = paper
+    titles = {
+        "err.y": "tracking error e [m]",
+        "ff.u": "feedforward force u_ff [N]",
+        "fb.u": "force fb.u [N]",
+        "poi.r_p": "POI position on the beam r_p [m]",
+        "plant.y": "displacement at the POI y [m]",
+        "plant.y_rb": "rigid-body position y_rb [m]",
+        "plant.y_sensors": "displacement at the sensors y_sensors [m]",
+        "plant.shape": "beam deflection without rigid motion [m]",
+    }
+    contents = view_contents(blueprint)
+    for name, title in titles.items():
+        entity = f"/signals/{escaped(title)}"
+        values = recorded.values(entity, SCALARS)
+        np.testing.assert_array_equal(values, results[name].reshape(results.samples, -1))
+        assert contents[title] == [entity]
+    assert set(recorded.times) == {
+        *(f"/signals/{escaped(t)}" for t in titles.values()),
+        *(f"/signals/setpoint/{escaped(c)}" for c in SETPOINT),
+        "/beam/shape", "/beam/points/POI", "/beam/points/sensors", "/rigid/body",
+    }  # fmt: skip
+    assert set(view_names(blueprint)) == {
+        *titles.values(),
+        *(f"setpoint {c}" for c in SETPOINT),
+        "beam: r [m] across, deflection [m] x 200000 up, rigid motion removed",
+        "rigid-body position plant.y_rb [m] (true scale)",
+    }
 
 
 def free_port() -> int:

@@ -1,0 +1,164 @@
+"""The figures say what they show: log |e| of every variant, a zoom that zooms the value too,
+SI units sized to the data, the Bode plot's input, output and Nyquist frequency, units on sweep
+axes, paper names only for the paper's study, and a plain diagram's logged signals."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+
+from blocks import Results
+from ltvff import figures
+from ltvff.cli import EXIT_OK, main
+from ltvff.jobs import paper_study
+from ltvff.study import StudySettings, load_scenario, packaged_scenario, variants
+from ltvff.sweep.figures import axis_units, sweep_figure
+from ltvff.sweep.job import SweepResult
+from ltvff.sweep.plan import GridAxis, SweepPlan
+from plants.parameters import BeamParameters
+
+T = np.linspace(0.0, 0.3, 3001)
+SCAN = (0.1, 0.2)
+INSIDE = (SCAN[0] <= T) & (SCAN[1] >= T)
+
+
+def _error(peak: float, inside: float) -> np.ndarray:
+    """An error of `peak` [m] outside the scan and a small positive ripple about `inside` in it."""
+    return np.where(INSIDE, inside * (1.5 + 0.5 * np.sin(200 * T)), peak * np.sin(40 * T))
+
+
+def test_error_all_shows_variants_1e5_apart_on_log_axes() -> None:
+    errors = {"none": _error(24e-6, 2e-6), "best": _error(0.4e-9, 0.3e-10)}
+    figure = figures.error_all(T, errors, SCAN, "err.y")
+    whole, zoom = figure.axes[:2]
+    assert whole.get_title() == "Tracking error of every variant"
+    assert whole.get_yscale() == zoom.get_yscale() == "log"
+    assert "[nm]" in whole.get_ylabel() and "|err.y|" in whole.get_ylabel()
+    low, high = whole.get_ylim()
+    assert low < 0.4 and high > 24e3  # the best variant's peak [nm] and the worst's are in view
+    assert zoom.get_xlim() == SCAN
+    low, high = zoom.get_ylim()
+    assert low < 0.3e-1 * 1.0 and high >= 2e3 * 2  # both variants' scan values [nm]
+    assert [line.get_label() for line in whole.get_lines()] == ["none", "best"]
+
+
+def test_the_zoom_panel_zooms_the_value_onto_the_scan_data() -> None:
+    error = _error(24e-6, 1e-9)  # 24 um outside the scan, 0.5 to 2 nm inside
+    figure = figures.tracking_error(T, {"run": error}, SCAN, "Tracking error err.y of run")
+    zoom = figure.axes[1]
+    inside = error[INSIDE] * 1e6  # in um, the unit of the 24 um peak
+    low, high = zoom.get_ylim()
+    span = inside.max() - inside.min()
+    assert low < inside.min() and high > inside.max()  # every scan value shown
+    assert (high - low) <= 1.5 * span  # and little more: the margin, not the whole move
+    assert zoom.get_xlim() == SCAN and "[µm]" in zoom.get_ylabel()
+
+
+def test_units_follow_the_size_of_the_error() -> None:
+    """A 2 m error reads in m, never as 2e9 nm; 0.3 nm in nm, 24 um in um."""
+    figure = figures.tracking_error(T, {"user": _error(2.0, 0.2)}, SCAN, "Tracking error e")
+    assert figure.axes[0].get_ylabel() == "error e [m]"
+    assert max(abs(v) for v in figure.axes[0].get_ylim()) < 10
+    assert figures.si_scale(0.3e-9, "m") == (1e9, "nm")
+    assert figures.si_scale(24e-6, "m") == pytest.approx((1e6, "µm"))
+    assert figures.si_scale(0.02, "m") == (1e3, "mm")
+
+
+def test_bode_says_input_output_and_marks_nyquist() -> None:
+    Ts = 1e-4
+    figure = figures.plant_bode(BeamParameters(), 3, (0.0, 0.2), Ts, "plant")
+    magnitude, phase = figure.axes
+    title = magnitude.get_title()
+    assert "force u [N]" in title and "POI position y(r_p) [m]" in title
+    for ax in (magnitude, phase):
+        marks = [line.get_xdata()[0] for line in ax.get_lines() if len(line.get_xdata()) == 2]
+        assert 1 / (2 * Ts) in marks  # a vertical line at the Nyquist frequency
+        assert ax.get_xlim()[1] > 1 / (2 * Ts)
+    assert any("Nyquist" in text.get_text() for text in magnitude.texts)
+
+
+def test_sweep_axes_carry_the_units_of_the_keys_and_nm() -> None:
+    spec = load_scenario()
+    keys = [
+        "blocks.ff.omega_s",
+        "blocks.ff.zeta_s",
+        "blocks.plant.E",
+        "blocks.fb.crossover_hz",
+        "blocks.ff.advance",
+        "sim.Ts",
+    ]
+    units = axis_units([v.spec for v in variants(spec).values()], keys)
+    assert units == {
+        "blocks.ff.omega_s": "rad/s",
+        "blocks.plant.E": "Pa",
+        "blocks.fb.crossover_hz": "Hz",
+        "blocks.ff.advance": "s",
+        "sim.Ts": "s",
+    }  # zeta_s is a ratio: no unit, and no wrong one
+    plan = SweepPlan(grid=(GridAxis("blocks.ff.omega_s", (1800.0, 2600.0)),))
+    rows = [
+        {"status": "ok", "blocks.ff.omega_s": w, "scan_max_abs_e": e}
+        for w, e in ((1800.0, 1e-9), (2600.0, 2e-9))
+    ]
+    figure = sweep_figure(SweepResult(plan, rows, Path(".")), units)
+    assert figure is not None
+    assert figure.axes[0].get_xlabel() == "blocks.ff.omega_s [rad/s]"
+    assert figure.axes[0].get_ylabel() == "scan_max_abs_e [nm]"
+
+
+def test_paper_names_only_with_plant_setpoint_and_feedforward() -> None:
+    base = StudySettings("err.y", "ff.u", "setpoint", None, 0.01, "plant", 1.0)
+    assert paper_study(base)
+    for missing in ("feedforward", "setpoint", "plant"):
+        settings = StudySettings(**{**base.__dict__, missing: None})
+        assert not paper_study(settings), missing
+
+
+def test_logged_signals_draws_a_panel_per_signal() -> None:
+    t = np.arange(5) * 0.1
+    signals = {"a.y": t.copy(), "b.y": np.ones((5, 2)), "wide.y": np.zeros((5, 30))}
+    figure = figures.logged_signals(Results(t, signals), "Logged signals of demo")
+    panels = [ax for ax in figure.axes if ax.get_ylabel() and "colorbar" not in ax.get_label()]
+    assert [ax.get_ylabel() for ax in panels[:2]] == ["a.y", "b.y"]
+    assert len(panels[1].get_lines()) == 2 and panels[2].images  # wide: an image of its columns
+    assert panels[0].get_title() == "Logged signals of demo"
+    assert panels[2].get_xlabel() == "time [s]"
+
+
+@pytest.fixture
+def saved(monkeypatch: pytest.MonkeyPatch) -> dict[str, Figure]:
+    """The figures a job saves, by file name (still written)."""
+    found: dict[str, Figure] = {}
+    save = figures.save
+
+    def keep(figure: Figure, path: Path) -> Path:
+        found[path.name] = figure
+        return save(figure, path)
+
+    monkeypatch.setattr(figures, "save", keep)
+    return found
+
+
+def test_run_without_a_study_writes_signals_png(tmp_path, saved) -> None:
+    args = ["run", "stage_demo", "--set", "sim.t_end=0.05", "--no-rerun", "--out", str(tmp_path)]
+    assert main(args) == EXIT_OK
+    assert (tmp_path / "signals.png").stat().st_size > 0
+    assert list(saved) == ["signals.png"]
+    assert saved["signals.png"].axes[-1].get_xlabel() == "time [s]"
+
+
+def test_a_user_study_gets_figures_titled_for_it_in_its_units(tmp_path, saved) -> None:
+    """A sine stage with a [study] (no beam, no setpoint): error.png alone, titled for its
+    error, in m for an error of about 1 m."""
+    spec = tmp_path / "stage.toml"
+    text = packaged_scenario("stage_demo.toml").read_text().replace("t_end = 1.0", "t_end = 0.3")
+    text = text.replace("amplitude = 1e-3", "amplitude = 25.0")  # error peak about 1 m
+    spec.write_text(text + '\n[study]\nerror = "err.y"\nscan_interval = [0.1, 0.2]\n')
+    assert main(["run", str(spec), "--no-rerun", "--out", str(tmp_path / "out")]) == EXIT_OK
+    assert list(saved) == ["error.png"]
+    whole = saved["error.png"].axes[0]
+    assert whole.get_title() == "Tracking error err.y of stage_demo"
+    assert whole.get_ylabel() == "error err.y [m]"
