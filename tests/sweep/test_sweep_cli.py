@@ -48,14 +48,19 @@ def test_sweep_prints_the_best_runs_and_writes_its_files(tmp_path, capsys) -> No
     assert metrics == {key: float(smallest[key]) for key in METRIC_KEYS}
 
 
+def _sweep_spec(folder: Path, sweep: str) -> Path:
+    """A spec extending the shipped scenario with the [sweep] table `sweep`."""
+    spec = folder / "tuning.toml"
+    spec.write_text(f'extends = "{packaged_scenario()}"\n[sweep]\n{sweep}')
+    return spec
+
+
 def test_a_sweep_declared_in_the_spec(tmp_path, capsys) -> None:
-    spec = tmp_path / "tuning.toml"
-    spec.write_text(
-        f'extends = "{packaged_scenario()}"\n'
-        "[sweep]\n"
+    spec = _sweep_spec(
+        tmp_path,
         'grid = { "blocks.fb.crossover_hz" = [90.0, 110.0] }\n'
         'variants = ["snap_ltv", "resonant_ltv"]\n'
-        'metric = "scan_rms_e"\n'
+        'metric = "scan_rms_e"\n',
     )
     assert main(["check", str(spec)]) == EXIT_OK  # [sweep] is a known section
     code = main(["sweep", str(spec), *SET, "--workers", "0", "--out", str(tmp_path / "out")])
@@ -170,12 +175,10 @@ def test_interrupted_and_killed_sweeps_resume(tmp_path) -> None:
 
 
 def test_check_does_the_checks_of_the_sweep(tmp_path, capsys) -> None:
-    spec = tmp_path / "tuning.toml"
-    spec.write_text(
-        f'extends = "{packaged_scenario()}"\n'
-        "[sweep]\n"
+    spec = _sweep_spec(
+        tmp_path,
         'grid = { "blocks.ff.omega_s" = [2500.0, 3000.0] }\n'
-        'variants = ["snap_lti", "resonant_ltv"]\n'
+        'variants = ["snap_lti", "resonant_ltv"]\n',
     )
     assert main(["check", str(spec)]) == EXIT_OK
     assert capsys.readouterr().out.endswith(
