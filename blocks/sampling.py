@@ -22,12 +22,12 @@ MAX_SAMPLES = 2**53  # beyond it, t / Ts no longer tells consecutive integers ap
 
 def samples_before(t: float, Ts: float, key: str = "t") -> int:
     """How many samples k >= 0 have k Ts < t, for a time t >= 0 (0 before t = 0)."""
-    return _count(_seconds(t, key, positive=False), Ts, key)
+    return _count(seconds(t, key, positive=False), Ts, key)
 
 
 def samples_for(t_end: float, Ts: float, key: str = "t_end") -> int:
     """The number of samples of a run of length t_end > 0: those before t_end (at least 1)."""
-    return _count(_seconds(t_end, key, positive=True), Ts, key)
+    return _count(seconds(t_end, key), Ts, key)
 
 
 def spec_samples(sim: Mapping[str, Any]) -> int:
@@ -38,9 +38,12 @@ def spec_samples(sim: Mapping[str, Any]) -> int:
     return samples_for(sim["t_end"], sim["Ts"], "sim.t_end")
 
 
-def _seconds(t: object, key: str, positive: bool) -> float:
+def seconds(t: object, key: str, positive: bool = True) -> float:
     """t as a float, or a BuildError naming `key` unless it is a finite number > 0 (>= 0)."""
-    seconds = float(t) if isinstance(t, numbers.Real) and not isinstance(t, bool) else math.nan
+    try:
+        seconds = float(t) if isinstance(t, numbers.Real) and not isinstance(t, bool) else math.nan
+    except OverflowError:  # an int beyond any float: no run length
+        seconds = math.nan
     if not (math.isfinite(seconds) and (seconds > 0 if positive else seconds >= 0)):
         valid = "a positive" if positive else "a non-negative"
         raise BuildError(f"must be {valid} number of seconds, got {t!r}", key)

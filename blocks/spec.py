@@ -24,7 +24,6 @@ Values are data: nothing is evaluated; functions are named 'module:function' and
 from __future__ import annotations
 
 import copy
-import math
 import os
 import re
 import stat
@@ -41,6 +40,7 @@ from .diagram import Diagram
 from .errors import BuildError, LtvffError
 from .files import write_text_atomic
 from .registry import block_type
+from .sampling import seconds
 from .system import System
 
 SIM_KEYS = ("Ts", "t_end", "log", "name")
@@ -96,15 +96,8 @@ class Spec:
         if "Ts" not in sim:
             raise BuildError("missing: the base sample time in seconds", "sim.Ts")
         for key in ("Ts", "t_end"):
-            value = sim.get(key, 1.0)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, int | float)
-                or not (math.isfinite(value) and value > 0)
-            ):
-                raise BuildError(
-                    f"must be a positive number of seconds, got {value!r}", f"sim.{key}"
-                )
+            if key in sim:
+                seconds(sim[key], f"sim.{key}")
         log = sim.get("log")
         if log is not None and not (isinstance(log, list) and all(isinstance(s, str) for s in log)):
             raise BuildError(f"must be a list of 'block.port' names, got {log!r}", "sim.log")

@@ -42,6 +42,7 @@ from blocks import (
     block_type,
     load_spec,
 )
+from blocks.sampling import spec_samples
 from blocks.spec import SIM_KEYS, overlay, set_dotted
 from ltvff.metrics import _window_samples
 
@@ -443,10 +444,11 @@ def check_study(settings: StudySettings, system: System) -> tuple[float, float]:
 
 
 def check_run(variant: Variant) -> System:
-    """A variant built without compiling, and its study checked (check_study): what its run
-    needs, found before any run; mistakes keyed where they lie (Variant.error)."""
+    """A variant built without compiling, its run length and its study checked (check_study):
+    what its run needs, found before any run; mistakes keyed where they lie (Variant.error)."""
     try:
         system = variant.spec.build(mode="python")
+        spec_samples(variant.spec.sim())
         if "study" in variant.spec.data:
             check_study(study_settings(variant.spec), system)
     except LtvffError as exc:

@@ -122,6 +122,14 @@ def test_check_refuses_what_run_compare_or_sweep_would(override, named, capsys):
     assert err.startswith(f"ltvff: error: {named}") and "Traceback" not in err
 
 
+def test_check_refuses_a_run_without_a_length_as_run_does(tmp_path, capsys):
+    spec = tmp_path / "no_end.toml"
+    spec.write_text('[sim]\nTs = 1e-3\n[blocks.r]\ntype = "ramp"\n')
+    for command in (["check", str(spec)], ["run", str(spec), "--out", str(tmp_path / "o")]):
+        assert main(command) == EXIT_BAD_INPUT
+        assert "ltvff: error: sim.t_end: missing: the run length" in capsys.readouterr().err
+
+
 def test_check_shipped_names_unknown(capsys):
     assert main(["check", "papr"]) == EXIT_BAD_INPUT
     assert "ltvff: error: papr: no such spec file, nor a shipped scenario of that name; " in (

@@ -181,3 +181,11 @@ def test_run_and_advance_to_agree_and_keep_to_the_rule(
     sim.advance_to(earlier)
     sim.advance_to(t)
     assert sim.k == max(count, system.samples_for(earlier))
+
+
+@pytest.mark.parametrize("key", ["Ts", "t_end"])
+def test_an_integer_beyond_any_float_is_refused_naming_its_key(key):
+    """From Python a spec can hold any int (a file is bounded to 64 bits): no OverflowError."""
+    sim = {"Ts": 1e-3, "t_end": 1.0, key: 10**400}
+    with pytest.raises(BuildError, match=f"^sim.{key}: must be a positive number of seconds"):
+        Spec({"sim": sim, "blocks": {}}).build(mode="python")
