@@ -66,8 +66,7 @@ class Spec:
     def name(self) -> str:
         """The scenario name, which names output folders (out/<name>): sim.name, refused
         unless a plain name, or else the file's stem made plain."""
-        sim = self.data.get("sim")
-        given = sim.get("name") if isinstance(sim, dict) else None
+        given = self._given_name()
         if given is None:
             return plain_name(Path(self.source).stem)
         if not (isinstance(given, str) and PLAIN_NAME.fullmatch(given)):
@@ -78,11 +77,15 @@ class Spec:
             )
         return given
 
+    def _given_name(self) -> Any:
+        """sim.name as written, None when there is none (or no [sim] table)."""
+        sim = self.data.get("sim")
+        return sim.get("name") if isinstance(sim, dict) else None
+
     def _diagram_name(self) -> str:
         """The diagram's own name: sim.name as written (any text: only a name that makes a
         path must be plain), else the file's stem."""
-        sim = self.data.get("sim")
-        given = sim.get("name") if isinstance(sim, dict) else None
+        given = self._given_name()
         return given if isinstance(given, str) and given else Path(self.source).stem
 
     def sim(self) -> dict[str, Any]:

@@ -268,25 +268,32 @@ def _run_figures(settings: StudySettings, outcome: Outcome, out: Path) -> list[P
     written = [figures.save(figure, out / "error.png")]
     reference = results.get(f"{settings.setpoint}.ref")
     if settings.setpoint is not None and reference is not None and reference.shape[1:] == (5,):
-        title = (
-            "Fig. 7: " if paper else ""
-        ) + f"setpoint and its derivatives ({settings.setpoint}.ref)"
-        figure = figures.setpoint(t, reference, scan, title)
-        written.append(figures.save(figure, out / (("fig7_" if paper else "") + "setpoint.png")))
+        title, name = _paper_figure(
+            paper, 7, "setpoint", f"setpoint and its derivatives ({settings.setpoint}.ref)"
+        )
+        written.append(figures.save(figures.setpoint(t, reference, scan, title), out / name))
     plant = plant_block(settings, system)
     if plant is not None:
         n_modes = int(plant.parameters.get("n_modes", 5))
         beam = plant.beam_parameters(n_modes)
         r_p = system.source_of(str(settings.plant), "r_p")
         if r_p in results:
-            title = ("Fig. 6: " if paper else "") + "compliance at the moving point of interest"
-            figure = figures.compliance_over_trajectory(beam, t, results[r_p], title)
-            written.append(
-                figures.save(figure, out / (("fig6_" if paper else "") + "compliance.png"))
+            title, name = _paper_figure(
+                paper, 6, "compliance", "compliance at the moving point of interest"
             )
+            figure = figures.compliance_over_trajectory(beam, t, results[r_p], title)
+            written.append(figures.save(figure, out / name))
         figure = figures.plant_bode(beam, n_modes, BODE_POSITIONS, system.Ts, str(settings.plant))
         written.append(figures.save(figure, out / "bode.png"))
     return written
+
+
+def _paper_figure(paper: bool, number: int, stem: str, title: str) -> tuple[str, str]:
+    """Title and file name of a figure the paper has: 'Fig. N: ...' in figN_STEM.png for the
+    paper's study, else the plain title in STEM.png."""
+    if paper:
+        return f"Fig. {number}: {title}", f"fig{number}_{stem}.png"
+    return title, f"{stem}.png"
 
 
 def _signal_figures(name: str, results: Results, out: Path) -> list[Path]:

@@ -27,7 +27,8 @@ from blocks.system import versions
 DEFAULT_T_W = 0.01
 METRIC_KEYS = ("scan_max_abs_e", "scan_rms_e", "scan_max_abs_ma", "scan_max_msd", "max_abs_e")
 TIMING_KEYS = ("build_s", "compile_s", "run_s")
-UNITS = {**dict.fromkeys(METRIC_KEYS, "m"), "Ts": "s", "scan_interval": "s", "timing": "s"}
+METRIC_UNIT = "m"  # every metric is a displacement, stored in SI metres
+UNITS = {**dict.fromkeys(METRIC_KEYS, METRIC_UNIT), "Ts": "s", "scan_interval": "s", "timing": "s"}
 _SAMPLE_TOLERANCE = 1e-9  # of a sample: how far a time may sit off the grid and count as on it
 _RATIO_TOLERANCE = 1e-6  # relative: how far T_w / Ts may sit off an integer
 
@@ -42,7 +43,7 @@ def _sample_time(t: np.ndarray) -> float:
     return Ts
 
 
-def _window_samples(T_w: float, Ts: float) -> int:
+def window_samples(T_w: float, Ts: float) -> int:
     """n = T_w / Ts, which must be a positive integer within rounding."""
     number = isinstance(T_w, int | float) and not isinstance(T_w, bool)
     ratio = T_w / Ts if number and math.isfinite(T_w) else math.nan
@@ -117,7 +118,7 @@ def error_metrics(
         raise LtvffError(f"must be a 1-D array like t {t.shape}, got shape {e.shape}", "e")
     if not np.all(np.isfinite(e)):
         raise LtvffError("has non-finite values", "e")
-    n = _window_samples(T_w, Ts)
+    n = window_samples(T_w, Ts)
     scan = e[_scan_samples(scan_interval, t, Ts)]
     if scan.shape[0] < n:
         raise LtvffError(

@@ -44,7 +44,7 @@ from blocks import (
 )
 from blocks.sampling import spec_samples
 from blocks.spec import SIM_KEYS, overlay, set_dotted
-from ltvff.metrics import _window_samples
+from ltvff.metrics import window_samples
 
 SECTIONS = ("study", "variants", "sweep")
 DEFAULT_SCENARIO = "paper.toml"
@@ -422,7 +422,7 @@ def _check_window(settings: StudySettings, system: System, scan: tuple[float, fl
             "study.scan_interval" if settings.scan_interval is not None else "sim.t_end",
         )
     try:
-        _window_samples(settings.T_w, system.Ts)
+        window_samples(settings.T_w, system.Ts)
     except LtvffError as exc:
         raise BuildError(exc.message, "study.T_w") from None
     if settings.T_w > scan[1] - scan[0]:

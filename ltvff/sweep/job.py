@@ -17,7 +17,7 @@ import numpy as np
 
 from blocks import BuildError, LtvffError, Spec
 from blocks.system import versions
-from ltvff.metrics import METRIC_KEYS
+from ltvff.metrics import METRIC_KEYS, METRIC_UNIT
 from ltvff.outputs import claim_folder, named, write_spec
 from ltvff.study import (
     Variant,
@@ -45,7 +45,10 @@ STUDY_NEEDED = (
 )
 RESULTS_FOLDER = "results"
 BEST_SPEC = "best.toml"  # `ltvff run` of it repeats the best run, with its recording
-UNITS = {**dict.fromkeys(METRIC_KEYS, "m"), **dict.fromkeys(TIMING_COLUMNS, "s")}  # runs.csv's
+UNITS = {
+    **dict.fromkeys(METRIC_KEYS, METRIC_UNIT),
+    **dict.fromkeys(TIMING_COLUMNS, "s"),
+}  # runs.csv's
 
 
 @dataclass
@@ -196,7 +199,8 @@ def run_sweep(
     saved = Path(out).resolve() / RESULTS_FOLDER if save_results else None
     base = SweepBase(spec, mode, saved)
     plan = fitted_plan(base, plan)
-    notes = override_notes(spec.overrides, _swept(base, plan))
+    swept = _swept(base, plan)
+    notes = override_notes(spec.overrides, swept)
     for line in override_lines(note for note in notes if note["not_applied"]):
         report(line)
     executor = executor or Processes()
@@ -240,7 +244,7 @@ def run_sweep(
     )
     from .figures import axis_units, save_sweep_figure
 
-    units = axis_units((v.spec for v in _swept(base, plan).values()), plan.keys)
+    units = axis_units((v.spec for v in swept.values()), plan.keys)
     figure = save_sweep_figure(result, units)
     if figure is not None:
         result.files.append(figure)

@@ -59,8 +59,8 @@ class SweepStore:
         self.out.mkdir(parents=True, exist_ok=True)
         previous = self.out / MANIFEST
         if fresh:
-            for name in (MANIFEST, JOURNAL, CSV, PARQUET):
-                (self.out / name).unlink(missing_ok=True)
+            for path in self.files():
+                path.unlink()
         if previous.exists():
             try:
                 old = json.loads(previous.read_text())
