@@ -18,6 +18,7 @@ from .registry import block_type, block_types, register
 from .results import Results
 from .spec import Spec, diagram_to_spec, load_spec, parse_spec
 from .system import Simulator, System
+from .wiring import FlatDiagram, Wiring
 
 __all__ = [
     "REQUIRED",
@@ -25,6 +26,7 @@ __all__ = [
     "BlockHandle",
     "BuildError",
     "Diagram",
+    "FlatDiagram",
     "Logger",
     "LtvffError",
     "Param",
@@ -35,6 +37,7 @@ __all__ = [
     "Simulator",
     "Spec",
     "System",
+    "Wiring",
     "block_type",
     "block_types",
     "diagram_to_spec",

@@ -23,10 +23,10 @@ import numba
 import numpy as np
 
 from .errors import BuildError
-from .params import Param, integral, kernel_array, to_plain
+from .params import NUMERIC_KINDS, Param, integral, kernel_array, to_plain
 
 if TYPE_CHECKING:
-    from .schedule import Wiring
+    from .wiring import Wiring
 
 
 def _check_port_names(owner: str, ports: Mapping[str, int]) -> None:
@@ -132,14 +132,15 @@ class Block:
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
         """The arrays the kernels receive as `p`, for the block's sample time `dt`.
 
-        Default: every numeric parameter as it is. Override to hand kernels derived arrays
-        (a discretisation at `dt`, say); keep shapes fixed by structure so new values never
-        recompile.
+        Default: every numeric parameter as it is (an optional one left out as an empty
+        array). Override to hand kernels derived arrays (a discretisation at `dt`, say); keep
+        the keys and shapes fixed by structure so that new values never recompile.
         """
+        declared = self.declared_params()
         return {
-            name: kernel_array(value)
+            name: kernel_array(() if value is None else value)
             for name, value in self.parameters.items()
-            if self.declared_params()[name].kind in ("number", "integer", "bool")
+            if declared[name].kind in NUMERIC_KINDS
         }
 
     def kernels(self) -> tuple[Callable[..., None], Callable[..., None] | None]:

@@ -30,6 +30,7 @@ _NAME = r"[^\W\d]\w*"  # a Python identifier
 OBJECT_PATH = re.compile(rf"{_NAME}(\.{_NAME})*:{_NAME}(\.{_NAME})*")
 
 KINDS = ("number", "integer", "choice", "function", "object", "bool", "text")
+NUMERIC_KINDS = ("number", "integer", "bool")  # kinds whose values are kernel arrays
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,13 @@ class Param:
     fix a dimension, None any shape), `integer`, `bool`, `choice` (one of `choices`), `text`,
     `function` (an njit function, or "module:name" in spec files) or `object` (any Python
     object, e.g. a scipy.signal system; not expressible in a spec file).
+
+    Bounds: `minimum`/`maximum` inclusive, `above`/`below` exclusive, `positive` for above 0.
+    `optional`: the value may be left out (None; for a number also an empty array), and the
+    block derives it. `structural`: a new value changes the block's structure (a port width,
+    the state size, the kernels), so a running simulation cannot take it and a sweep rebuilds
+    for it; by default true for the kinds that are not numbers (choice, text, function,
+    object), declared true for numbers that size something.
     """
 
     default: Any = REQUIRED
@@ -49,11 +57,25 @@ class Param:
     choices: tuple[str, ...] = ()
     minimum: float | None = None
     maximum: float | None = None
+    above: float | None = None
+    below: float | None = None
+    positive: bool = False
+    optional: bool = False
+    structural: bool | None = None
     name: str = ""
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ValueError(f"Param kind must be one of {KINDS}, got {self.kind!r}")
+        if self.positive:
+            above = 0.0 if self.above is None else max(self.above, 0.0)
+            object.__setattr__(self, "above", above)
+        if self.optional and self.default is REQUIRED:
+            object.__setattr__(self, "default", None)
+        if self.optional and self.default is not None:
+            raise ValueError("an optional Param's default is None (left out: the block derives it)")
+        if self.structural is None:
+            object.__setattr__(self, "structural", self.kind not in NUMERIC_KINDS)
 
     def __set_name__(self, owner: type, name: str) -> None:
         if not name.isidentifier() or keyword.iskeyword(name) or name.startswith("_"):
@@ -77,20 +99,44 @@ class Param:
             what += "[" + ", ".join("n" if d is None else str(d) for d in self.shape) + "]"
         if self.kind == "choice":
             what += " (" + " | ".join(self.choices) + ")"
-        if self.minimum is not None:
-            what += f" >= {self.bound(self.minimum)}"
-        if self.maximum is not None:
-            what += f" <= {self.bound(self.maximum)}"
-        default = "required" if self.required else f"default {to_plain(self.default)!r}"
+        bounds = [f"{relation} {self.bound(value)}" for relation, value in self.bounds()]
+        if bounds:
+            what += " " + " and ".join(bounds)
+        if self.structural and self.kind in NUMERIC_KINDS:
+            what += ", structural"
+        if self.optional:
+            default = "optional"
+        else:
+            default = "required" if self.required else f"default {to_plain(self.default)!r}"
         return f"{what}, {default}" + (f": {self.doc}" if self.doc else "")
+
+    def bounds(self) -> list[tuple[str, float]]:
+        """The declared bounds as (relation, value) pairs: '>=', '>', '<=', '<'."""
+        pairs = [(">=", self.minimum), (">", self.above), ("<=", self.maximum), ("<", self.below)]
+        return [(relation, value) for relation, value in pairs if value is not None]
 
     def bound(self, value: float) -> str:
         """A bound as text: exact for an integer parameter, shortest form for a number."""
         return str(int(value)) if self.kind == "integer" else f"{value:g}"
 
     def validate(self, value: Any) -> Any:
-        """The value in canonical form, or a BuildError (key: this parameter) saying why."""
+        """The value in canonical form (None for an optional value left out), or a BuildError
+        (key: this parameter) saying why."""
+        if self.optional and _left_out(self, value):
+            return None
         return _VALIDATORS[self.kind](self, value)
+
+
+def _left_out(param: Param, value: Any) -> bool:
+    """Whether `value` leaves an optional parameter out: None, or an empty number array."""
+    if value is None:
+        return True
+    if param.kind != "number" or isinstance(value, str):
+        return False
+    try:
+        return np.size(value) == 0
+    except (TypeError, ValueError):
+        return False
 
 
 def _number(param: Param, value: Any) -> np.ndarray:
@@ -130,16 +176,21 @@ def _empty_default(param: Param) -> bool:
     return not param.required and np.size(param.default) == 0
 
 
+_HOLDS = {
+    ">=": np.greater_equal,
+    ">": np.greater,
+    "<=": np.less_equal,
+    "<": np.less,
+}
+
+
 def _check_bounds(param: Param, array: np.ndarray) -> None:
-    """Refuse entries outside [minimum, maximum], naming the parameter."""
-    if param.minimum is not None and np.any(array < param.minimum):
-        raise BuildError(
-            f"must be >= {param.bound(param.minimum)}, got {to_plain(array)!r}", param.name
-        )
-    if param.maximum is not None and np.any(array > param.maximum):
-        raise BuildError(
-            f"must be <= {param.bound(param.maximum)}, got {to_plain(array)!r}", param.name
-        )
+    """Refuse entries outside the declared bounds, naming the parameter and the bound."""
+    for relation, value in param.bounds():
+        if not np.all(_HOLDS[relation](array, value)):
+            raise BuildError(
+                f"must be {relation} {param.bound(value)}, got {to_plain(array)!r}", param.name
+            )
 
 
 def integral(value: Any) -> int | None:
@@ -158,14 +209,28 @@ def _integer(param: Param, value: Any) -> int | str:
     word = param.default if isinstance(param.default, str) else None
     if isinstance(value, str) and value == word:
         return word  # a word default ("auto"): the block derives the number when built
-    low = -INTEGER_LIMIT if param.minimum is None else max(math.ceil(param.minimum), -INTEGER_LIMIT)
-    high = INTEGER_LIMIT if param.maximum is None else min(math.floor(param.maximum), INTEGER_LIMIT)
+    low, high = _integer_span(param)
     number = integral(value)
     if number is None or not low <= number <= high:
         span = f">= {_integer_text(low)} and <= {_integer_text(high)}"
         also = "" if word is None else f", or {word!r}"
         raise BuildError(f"must be an integer {span}{also}, got {value!r}", param.name)
     return number
+
+
+def _integer_span(param: Param) -> tuple[int, int]:
+    """The smallest and largest integer the bounds admit, within ±2^53."""
+    lows = [-INTEGER_LIMIT]
+    highs = [INTEGER_LIMIT]
+    if param.minimum is not None:
+        lows.append(math.ceil(param.minimum))
+    if param.above is not None:
+        lows.append(math.floor(param.above) + 1)
+    if param.maximum is not None:
+        highs.append(math.floor(param.maximum))
+    if param.below is not None:
+        highs.append(math.ceil(param.below) - 1)
+    return max(lows), min(highs)
 
 
 def _integer_text(number: int) -> str:

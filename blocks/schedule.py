@@ -9,22 +9,11 @@ inputs are ready (kernels are pure, so a repeated call gives the same values).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
 
 from .block import Block
 from .diagram import Diagram, PortRef
 from .errors import BuildError
-
-Port = tuple[str, str]  # (leaf block path, port name)
-
-
-@dataclass(frozen=True)
-class FlatDiagram:
-    """Leaf blocks by dotted path, each input's source, and names of exported outputs."""
-
-    blocks: dict[str, Block]
-    sources: dict[Port, Port]
-    aliases: dict[str, Port]
+from .wiring import FlatDiagram, Port
 
 
 def _describe(block: Block) -> str:
@@ -112,26 +101,6 @@ class _Flattener:
             )
         self.sources[leaf_input] = leaf_source
         self.wired_from[leaf_input] = written
-
-
-@dataclass(frozen=True)
-class Wiring:
-    """What a block may look at when the diagram is built: who drives its inputs, the run."""
-
-    flat: FlatDiagram
-    path: str
-    Ts: float
-    t_end: float | None
-
-    def source(self, port: str) -> tuple[Block, str]:
-        """The leaf block and output port that drive input `port` of this block."""
-        path, out = self.flat.sources[(self.path, port)]
-        return self.flat.blocks[path], out
-
-    @property
-    def blocks(self) -> dict[str, Block]:
-        """Every leaf block of the diagram by dotted path."""
-        return self.flat.blocks
 
 
 def flatten(diagram: Diagram) -> FlatDiagram:

@@ -32,7 +32,8 @@ from .errors import BuildError, LtvffError, SimulationError
 from .memory import FLOAT_BYTES, require
 from .progress import Logger, default_progress
 from .results import Results
-from .schedule import FlatDiagram, Wiring, flatten, output_calls
+from .schedule import flatten, output_calls
+from .wiring import FlatDiagram, Wiring
 
 DEFAULT_CHUNK = 4096
 MAX_VALUES = 2**27  # per state vector or port: 1 GiB of float64

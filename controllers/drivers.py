@@ -15,9 +15,8 @@ from typing import TypeVar
 
 import numpy as np
 
-from blocks import Block, BuildError
+from blocks import Block, BuildError, Wiring
 from blocks.memory import FLOAT_BYTES, require
-from blocks.schedule import Wiring
 from controllers.poi import FloatArray
 from controllers.poi_blocks import PoiSource
 from controllers.setpoint import PhaseTable

@@ -12,10 +12,9 @@ import warnings
 
 import numpy as np
 
-from blocks import Block, BuildError, Param, kernel, register
+from blocks import Block, BuildError, Param, Wiring, kernel, register
 from blocks.kernels import assign
 from blocks.memory import FLOAT_BYTES, require
-from blocks.schedule import Wiring
 from controllers.block_params import TABLE_I, optional_param, optional_value
 from controllers.margins import unstable_positions
 from controllers.pid import DiscreteStateSpace, PIDGains, loop_shaped_pid, transfer_function, tustin

@@ -20,8 +20,7 @@ from typing import ClassVar
 import numba
 import numpy as np
 
-from blocks import BuildError, kernel, register
-from blocks.schedule import Wiring
+from blocks import BuildError, Wiring, kernel, register
 from controllers.block_params import BeamModel, RigidBodyModel, optional_param, optional_value
 from controllers.drivers import Drivers, bind_drivers
 from controllers.feedforward import (

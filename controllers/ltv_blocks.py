@@ -23,8 +23,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from blocks import BuildError, Param, register
-from blocks.schedule import Wiring
+from blocks import BuildError, Param, Wiring, register
 from controllers.block_params import optional_param, optional_value
 from controllers.drivers import Drivers
 from controllers.feedforward import (
