@@ -14,7 +14,7 @@ import numba
 import numpy as np
 
 from blocks import System, load_spec
-from controllers.feedforward import LTVInverse, ltv_functions
+from controllers.ltv import LTVInverse, ltv_functions
 from controllers.poi import poi_cosine_at
 from controllers.setpoint import phase_state
 from ltvff.study import SECTIONS, packaged_scenario

@@ -41,8 +41,9 @@ from benchmarks.representative import (
     zoh,
 )
 from blocks import System
-from blocks.codegen import generate_source, load_loop
+from blocks.codegen import generate_source
 from blocks.files import write_text_atomic
+from blocks.loop_cache import load_loop
 from blocks.system import versions
 
 SAMPLES = 1_000_000
@@ -342,15 +343,15 @@ def unchecked(system: System) -> System:
     engine did before it checked every sample), compiled."""
     logged = [(system.signals[name].start, system.signals[name].stop) for name in system.logged]
     source = generate_source(
-        system._layouts,
-        system._calls,
-        system._n_sig,
-        system._x0.shape[0],
+        system.layout.block_layouts,
+        system.calls,
+        system.layout.n_signals,
+        system.layout.x0.shape[0],
         logged,
         check_every_sample=False,
     )
     baseline = copy.copy(system)
-    baseline._run_chunk = load_loop(source, system._layouts, python=False)[0]
+    baseline.loop = load_loop(source, system.layout.block_layouts, python=False)[0]
     baseline.run(samples=1, progress=False)  # compile (or load) outside the timing
     return baseline
 

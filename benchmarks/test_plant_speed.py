@@ -38,8 +38,8 @@ from plants.beam_kernels import (
     rows_dot,
     windows_dot,
 )
-from plants.fd_block import FiniteDifferenceBeam
-from plants.modal_block import ModalBeam
+from plants.fd_blocks import FiniteDifferenceBeam
+from plants.modes_blocks import ModalBeam
 
 TS = 1e-4
 ROUNDS = 3

@@ -9,11 +9,12 @@ results = d.build(Ts=1e-3).run(t_end=5.0)
 results["plant.y"]
 """
 
+from . import library  # noqa: F401  (registers the built-in block types)
 from .block import Block, kernel
 from .diagram import BlockHandle, Diagram, PortRef
 from .errors import BuildError, LtvffError, SimulationError
+from .loggers import Logger, ProgressBar
 from .params import REQUIRED, Param
-from .progress import Logger, ProgressBar
 from .registry import block_type, block_types, register
 from .results import Results
 from .spec import Spec, diagram_to_spec, load_spec, parse_spec

@@ -17,12 +17,13 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from .block import Block
-from .errors import BuildError
+from .errors import BuildError, LtvffError
 from .registry import block_type
+from .spec_writer import diagram_data
+from .system import System
 
 if TYPE_CHECKING:
     from .spec import Spec
-    from .system import System
 
 
 @dataclass(frozen=True)
@@ -138,14 +139,21 @@ class Diagram:
 
         `t_end`, when known, lets blocks check their inputs over the whole run (feasibility).
         """
-        from .system import System
-
         chosen = self.logged if log is None else list(log)
-        return System(self, Ts, mode=mode, log=chosen, t_end=t_end)
+        spec = self._metadata_spec(Ts, chosen)
+        return System(self, Ts, mode=mode, log=chosen, spec=spec, t_end=t_end)
+
+    def _metadata_spec(self, Ts: float, log: list[str] | None) -> dict[str, Any] | None:
+        """The spec data of this diagram for the results' metadata; None when it has no
+        spec-file form (an unregistered block type, a parameter TOML cannot hold)."""
+        try:
+            return diagram_data(self, Ts, log=log)
+        except LtvffError:
+            return None
 
     def to_spec(self, Ts: float, t_end: float | None = None) -> Spec:
         """The spec that reads back into this diagram (see blocks.spec)."""
-        from .spec import diagram_to_spec
+        from .spec import diagram_to_spec  # the one import upward: a Spec reads into a Diagram
 
         return diagram_to_spec(self, Ts, t_end)
 

@@ -1,7 +1,9 @@
 """Block types by name: the built-in library, plus third-party types from entry points.
 
-Third-party packages (and `plants`, `controllers`) declare theirs in the entry-point group
-`ltvff.blocks`, `name = "package.module:BlockClass"`; they load only when a name asks for them.
+The built-in types (blocks.library) register themselves with @register when the package
+`blocks` is imported. Third-party packages (and `plants`, `controllers`) declare theirs in the
+entry-point group `ltvff.blocks`, `name = "package.module:BlockClass"`; they load only when a
+name asks for them.
 """
 
 from __future__ import annotations
@@ -39,10 +41,6 @@ def _entry_points() -> dict[str, importlib.metadata.EntryPoint]:
     return {ep.name: ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
 
 
-def _load_library() -> None:
-    from . import library  # noqa: F401  (registers the built-in types)
-
-
 def _load_entry_point(name: str) -> type[Block]:
     entry = _entry_points()[name]
     try:
@@ -57,7 +55,6 @@ def _load_entry_point(name: str) -> type[Block]:
 
 def block_type(name: str) -> type[Block]:
     """The Block class registered as `name`, or a BuildError listing the known names."""
-    _load_library()
     if name in _REGISTERED:
         return _REGISTERED[name]
     if name in _entry_points():
@@ -68,7 +65,6 @@ def block_type(name: str) -> type[Block]:
 
 def block_types() -> dict[str, type[Block]]:
     """Every known block type, loading all entry points."""
-    _load_library()
     for name in _entry_points():
         if name not in _REGISTERED:
             _load_entry_point(name)

@@ -35,12 +35,11 @@ from typing import Any
 
 import tomli_w
 
-from .block import Block
 from .diagram import Diagram
 from .errors import BuildError, LtvffError
 from .files import write_text_atomic
-from .registry import block_type
 from .sampling import seconds
+from .spec_writer import diagram_data
 from .system import System
 
 SIM_KEYS = ("Ts", "t_end", "log", "name")
@@ -406,69 +405,8 @@ def _parse_wire(wire: Any, key: str) -> tuple[str, str]:
     return source, destination
 
 
-# --- writing a diagram back ------------------------------------------------------------------
-
-
 def diagram_to_spec(
     diagram: Diagram, Ts: float, t_end: float | None = None, log: list[str] | None = None
 ) -> Spec:
     """The spec that reads back into this diagram (subsystems become [subsystems.NAME])."""
-    subsystems: dict[str, Any] = {}
-    data: dict[str, Any] = _diagram_data(diagram, subsystems)
-    sim: dict[str, Any] = {"name": diagram.name, "Ts": Ts}
-    if t_end is not None:
-        sim["t_end"] = t_end
-    chosen = log if log is not None else diagram.logged
-    if chosen is not None:
-        sim["log"] = list(chosen)
-    ordered = {"connect": data.pop("connect"), "sim": sim, **data}
-    if subsystems:
-        ordered["subsystems"] = subsystems
-    return Spec(ordered, diagram.name)
-
-
-def _diagram_data(diagram: Diagram, subsystems: dict[str, Any]) -> dict[str, Any]:
-    blocks: dict[str, Any] = {}
-    for name, element in diagram.elements.items():
-        if isinstance(element, Diagram):
-            blocks[name] = {"type": _subsystem_entry(element, subsystems)}
-        else:
-            blocks[name] = _block_entry(name, element)
-    return {"connect": [f"{s} -> {d}" for s, d in diagram.wires], "blocks": blocks}
-
-
-def _subsystem_entry(diagram: Diagram, subsystems: dict[str, Any]) -> str:
-    entry = _diagram_data(diagram, subsystems)
-    entry["inputs"] = {k: [str(t) for t in v] for k, v in diagram.exported_inputs.items()}
-    entry["outputs"] = {k: str(v) for k, v in diagram.exported_outputs.items()}
-    name, n = diagram.name, 1
-    while name in subsystems and subsystems[name] != entry:
-        n += 1
-        name = f"{diagram.name}_{n}"
-    subsystems[name] = entry
-    return name
-
-
-def _is_plain(value: Any) -> bool:
-    """Whether TOML can hold the value: numbers, strings, booleans, lists of those."""
-    if isinstance(value, list):
-        return all(_is_plain(item) for item in value)
-    return isinstance(value, bool | int | float | str)
-
-
-def _block_entry(name: str, block: Block) -> dict[str, Any]:
-    try:
-        registered = block_type(block.type_name) if block.type_name else None
-    except BuildError:
-        registered = None
-    if registered is not type(block):
-        raise BuildError(
-            f"block type {type(block).__name__} is not registered by name, so a "
-            "spec cannot refer to it; decorate it with @blocks.register",
-            name,
-        )
-    values = block.spec_values()
-    for param, value in values.items():
-        if not _is_plain(value):
-            raise BuildError(f"parameter {param!r} has no spec-file form ({value!r})", name)
-    return {"type": block.type_name, **values}
+    return Spec(diagram_data(diagram, Ts, t_end, log), diagram.name)

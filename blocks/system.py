@@ -19,24 +19,27 @@ import math
 import platform
 import time
 from collections.abc import Iterable, Mapping, Sequence
-from types import MappingProxyType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from . import sampling
-from .block import Block, refused_as_build_error
-from .codegen import BlockLayout, generate_source, load_loop
-from .diagram import Diagram
+from .block import Block
+from .codegen import generate_source
 from .errors import BuildError, LtvffError, SimulationError
+from .flatten import flatten
+from .layout import Layout, lay_out, rebind
+from .loggers import Logger, default_progress
+from .loop_cache import load_loop
 from .memory import FLOAT_BYTES, require
-from .progress import Logger, default_progress
 from .results import Results
-from .schedule import flatten, output_calls
-from .wiring import FlatDiagram, Wiring
+from .schedule import output_calls
+from .wiring import Wiring
+
+if TYPE_CHECKING:
+    from .diagram import Diagram
 
 DEFAULT_CHUNK = 4096
-MAX_VALUES = 2**27  # per state vector or port: 1 GiB of float64
 
 
 def _check_sample_time(Ts: Any) -> float:
@@ -59,18 +62,14 @@ def versions() -> dict[str, str]:
     return found
 
 
-def _spec_of(diagram: Diagram, Ts: float, log: Sequence[str] | None) -> dict[str, Any] | None:
-    """The spec of a Python-built diagram for the results' metadata, when it has one."""
-    from .spec import diagram_to_spec
-
-    try:
-        return diagram_to_spec(diagram, Ts, log=list(log) if log is not None else None).data
-    except LtvffError:
-        return None  # e.g. an unregistered block type: the metadata says so by None
-
-
 class System:
-    """A validated, scheduled and compiled diagram at base sample time Ts; immutable."""
+    """A validated, scheduled and compiled diagram at base sample time Ts; immutable.
+
+    `spec` is the spec data the diagram was read from or written as, for the results'
+    metadata (None when it has none). Public attributes are read-only: `layout` (the bound
+    blocks and where their numbers live), `calls` (the output kernels' order, as indices of
+    layout.block_layouts), `source` and `loop` (the generated loop and its chunk function).
+    """
 
     def __init__(
         self,
@@ -87,70 +86,46 @@ class System:
             raise BuildError(f"mode must be 'compiled' or 'python', got {mode!r}", "mode")
         self.mode = mode
         self.name = diagram.name
-        self.spec = spec if spec is not None else _spec_of(diagram, Ts, log)
+        self.spec = spec
         flat = flatten(diagram)
         calls = output_calls(flat)
-        self._flat = flat
         self.t_end = t_end
-        self.blocks: Mapping[str, Block] = MappingProxyType(
-            {path: self._bind(path, block) for path, block in flat.blocks.items()}
-        )
-        self._layouts, self._params, self._x0 = self._lay_out(flat)
-        self.signals: Mapping[str, slice] = MappingProxyType(self._signal_slices())
-        self.states: Mapping[str, slice] = MappingProxyType(
-            {b.path: slice(*b.state) for b in self._layouts if b.state[1] > b.state[0]}
-        )
+        self.layout: Layout = lay_out(flat, self.Ts, t_end)
+        self.blocks: Mapping[str, Block] = self.layout.blocks
+        self.signals: Mapping[str, slice] = self.layout.signals
+        self.states: Mapping[str, slice] = self.layout.states
         self.logged: tuple[str, ...] = tuple(self._resolve_log(log))
         if t_end is not None:
-            self._require_log_memory(self.samples_for(t_end), "sim.t_end")
-        index = {b.path: i for i, b in enumerate(self._layouts)}
-        self._calls = [index[path] for path in calls]
-        n_sig = max((b for _, a, b in self._all_outputs()), default=0)
+            self.require_log_memory(self.samples_for(t_end), "sim.t_end")
+        index = {b.path: i for i, b in enumerate(self.layout.block_layouts)}
+        self.calls: tuple[int, ...] = tuple(index[path] for path in calls)
         logged = [(self.signals[name].start, self.signals[name].stop) for name in self.logged]
-        self.source = generate_source(self._layouts, self._calls, n_sig, self._x0.shape[0], logged)
-        self._n_sig = n_sig
-        self._run_chunk, self.digest, self.loop_reused = load_loop(
-            self.source, self._layouts, mode == "python"
+        self.source = generate_source(
+            self.layout.block_layouts,
+            self.calls,
+            self.layout.n_signals,
+            self.layout.x0.shape[0],
+            logged,
+        )
+        self.loop, self.digest, self.loop_reused = load_loop(
+            self.source, self.layout.block_layouts, mode == "python"
         )
         self.build_s = time.perf_counter() - started
         compiling = time.perf_counter()
         self.simulator().advance(0)  # compile now (or load from cache), not in the first run
         self.compile_s = time.perf_counter() - compiling
 
-    def _bind(self, path: str, block: Block) -> Block:
-        try:
-            with refused_as_build_error("its inputs and the run"):
-                bound = block.bind(self.wiring(path))
-        except LtvffError as exc:
-            raise exc.at(path) from None
-        if not isinstance(bound, type(block)):
-            raise BuildError(f"bind() must return a {type(block).__name__}, got {bound!r}", path)
-        return bound
-
     def source_of(self, path: str, port: str) -> str:
         """The output 'block.port' that drives input `port` of leaf block `path`."""
-        if (path, port) not in self._flat.sources:
+        if (path, port) not in self.layout.flat.sources:
             raise BuildError(f"no input {port!r} of a block {path!r} in this system", path)
-        return ".".join(self._flat.sources[(path, port)])
+        return ".".join(self.layout.flat.sources[(path, port)])
 
     def wiring(self, path: str) -> Wiring:
         """What block `path` may look at in this diagram (its drivers, Ts, t_end)."""
-        return Wiring(self._flat, path, self.Ts, self.t_end)
+        return Wiring(self.layout.flat, path, self.Ts, self.t_end)
 
-    # --- layout -----------------------------------------------------------------------------
-
-    def _require_layout_memory(self) -> None:
-        """Refuse, naming the largest block, signals and states beyond the memory limit (a
-        simulator holds three copies of each: its own, the start of a chunk, the initial one)."""
-        sizes = {
-            path: block.n_states() + sum(block.output_widths().values())
-            for path, block in self.blocks.items()
-        }
-        total = 3 * FLOAT_BYTES * sum(sizes.values())
-        largest = max(sizes, key=sizes.__getitem__, default="")
-        require(total, largest, f"the signals and states of {len(sizes)} blocks")
-
-    def _require_log_memory(self, samples: int, key: str) -> None:
+    def require_log_memory(self, samples: int, key: str) -> None:
         """Refuse a run whose logged signals would not fit in memory, naming `key`."""
         width = sum(self.signals[name].stop - self.signals[name].start for name in self.logged)
         require(
@@ -160,72 +135,8 @@ class System:
             f"{samples:.4g}; log fewer signals with sim.log, or run shorter)",
         )
 
-    def _lay_out(self, flat: FlatDiagram) -> tuple[list[BlockLayout], list[np.ndarray], np.ndarray]:
-        self._require_layout_memory()
-        out_offset: dict[tuple[str, str], tuple[int, int]] = {}
-        position = 0
-        for path, block in self.blocks.items():
-            for port, width in block.output_widths().items():
-                out_offset[(path, port)] = (position, position + width)
-                position += width
-        layouts, params, states = [], [], []
-        state_position = 0
-        for path, block in self.blocks.items():
-            sizes = {"state": block.n_states(), **block.output_widths(), **block.input_widths()}
-            for what, size in sizes.items():
-                if size > MAX_VALUES:
-                    raise BuildError(
-                        f"{what} of {size} values is beyond the engine's limit of {MAX_VALUES}",
-                        path,
-                    )
-            try:
-                with refused_as_build_error(f"its arrays at dt = {block.rate * self.Ts:g} s"):
-                    arrays = block.kernel_params(block.rate * self.Ts)
-                    output_kernel, update_kernel = block.kernels()
-                    x0 = np.asarray(block.initial_state(), dtype=np.float64).ravel()
-            except LtvffError as exc:
-                raise exc.at(path) from None
-            if x0.shape[0] != block.n_states():
-                raise BuildError(
-                    f"initial state has {x0.shape[0]} entries, the block "
-                    f"declares {block.n_states()}",
-                    path,
-                )
-            slots = tuple(range(len(params), len(params) + len(arrays)))
-            params += list(arrays.values())
-            layouts.append(
-                BlockLayout(
-                    path=path,
-                    rate=block.rate,
-                    param_names=tuple(arrays),
-                    param_slots=slots,
-                    inputs=tuple(
-                        (p, *out_offset[flat.sources[(path, p)]]) for p in block.input_widths()
-                    ),
-                    outputs=tuple((p, *out_offset[(path, p)]) for p in block.output_widths()),
-                    state=(state_position, state_position + x0.shape[0]),
-                    output_kernel=output_kernel,
-                    update_kernel=update_kernel,
-                )
-            )
-            states.append(x0)
-            state_position += x0.shape[0]
-        x0_all = np.concatenate(states) if states else np.zeros(0)
-        return layouts, params, x0_all
-
-    def _all_outputs(self) -> Iterable[tuple[str, int, int]]:
-        for block in self._layouts:
-            for port, a, b in block.outputs:
-                yield f"{block.path}.{port}", a, b
-
-    def _signal_slices(self) -> dict[str, slice]:
-        found = {name: slice(a, b) for name, a, b in self._all_outputs()}
-        for alias, (path, port) in self._flat.aliases.items():
-            found.setdefault(alias, found[f"{path}.{port}"])
-        return found
-
     def _resolve_log(self, log: Sequence[str] | None) -> list[str]:
-        leaf_outputs = [name for name, _, _ in self._all_outputs()]
+        leaf_outputs = self.layout.leaf_outputs()
         if log is None:
             return leaf_outputs
         chosen: list[str] = []
@@ -309,15 +220,15 @@ class Simulator:
         self.keep = keep
         self.k = 0
         self.run_s = 0.0
-        self._sig = np.zeros(max(system._n_sig, 1))
-        self._state = system._x0.copy()
-        self._params = tuple(a.copy() for a in system._params)
+        self._sig = np.zeros(max(system.layout.n_signals, 1))
+        self._state = system.layout.x0.copy()
+        self._params = tuple(a.copy() for a in system.layout.kernel_arrays)
         self._log_slices = [system.signals[name] for name in system.logged]
         width = sum(s.stop - s.start for s in self._log_slices)
         self._log_buffer = np.zeros((0 if keep else chunk, width))
         self._store = np.zeros((0, width))  # everything logged so far, when keep
         self._failed: SimulationError | None = None
-        self._blocks = dict(system._flat.blocks)  # as declared, with set_param's changes
+        self._blocks = dict(system.layout.flat.blocks)  # as declared, with set_param's changes
         self._session = list(loggers)  # started at the first advance, finished by close()
         self._session_started: list[Logger] = []
 
@@ -399,7 +310,7 @@ class Simulator:
         """Room in the results store for `samples` more samples (one allocation per run)."""
         rows = self._store.shape[0]
         if self.keep and self.k + samples > rows:
-            self.system._require_log_memory(self.k + samples, "samples")
+            self.system.require_log_memory(self.k + samples, "samples")
             grown = np.empty((max(self.k + samples, 2 * rows), self._store.shape[1]))
             grown[: self.k] = self._store[: self.k]
             self._store = grown
@@ -411,7 +322,7 @@ class Simulator:
         """Run the compiled loop over the next n samples: (status, index) as codegen says."""
         started = time.perf_counter()
         try:
-            return self.system._run_chunk(
+            return self.system.loop(
                 self.k, n, self.system.Ts, self._sig, self._state, self._params,
                 self._log_target(n), strict,
             )  # fmt: skip
@@ -458,10 +369,11 @@ class Simulator:
     def _first_non_finite(self, status: int) -> str:
         system = self.system
         if status == 1:
-            for i in dict.fromkeys(system._calls):
-                for port, a, b in system._layouts[i].outputs:
+            for i in dict.fromkeys(system.calls):
+                block = system.layout.block_layouts[i]
+                for port, a, b in block.outputs:
                     if not np.all(np.isfinite(self._sig[a:b])):
-                        return f"output {system._layouts[i].path}.{port}"
+                        return f"output {block.path}.{port}"
         for path, s in system.states.items():
             if not np.all(np.isfinite(self._state[s])):
                 return f"state of block {path}"
@@ -486,53 +398,20 @@ class Simulator:
         """Change parameter 'block.param' for the samples to come (same shape: no recompiling).
 
         Blocks that look at their drivers when bound (feedforward reading its setpoint and
-        POI) are bound again, so that they follow the change; all or nothing is changed."""
+        POI) are bound again, so that they follow the change; all or nothing is changed. A
+        structural parameter (see Param.structural) or the rate is refused: rebuild for it."""
         path, _, param = name.rpartition(".")
         if path not in self.system.blocks:
             raise BuildError(f"no block {path!r}; blocks: {', '.join(self.system.blocks)}", name)
+        _refuse_structural(self._blocks[path], param, name)
         try:
             changed = self._blocks[path].with_values(**{param: value})
         except LtvffError as exc:
             raise exc.at(path) from None
-        flat = self.system._flat
         blocks = {**self._blocks, path: changed}
-        wired = FlatDiagram(blocks, flat.sources, flat.aliases)
-        updates = []
-        for layout in self.system._layouts:
-            block = blocks[layout.path]
-            if layout.path != path and type(block).bind is Block.bind:
-                continue  # its kernel arrays depend on its own parameters only
-            wiring = Wiring(wired, layout.path, self.system.Ts, self.system.t_end)
-            try:
-                bound = block.bind(wiring)
-                arrays = bound.kernel_params(bound.rate * self.system.Ts)
-            except LtvffError as exc:
-                raise exc.at(layout.path) from None
-            self._check_same_structure(layout, bound, arrays, name)
-            updates += zip(layout.param_slots, arrays.values(), strict=True)
-        for slot, new in updates:
+        for slot, new in rebind(self.system.layout, blocks, path, name):
             self._params[slot][...] = new
         self._blocks = blocks
-
-    def _check_same_structure(
-        self, layout: BlockLayout, bound: Block, arrays: Mapping[str, np.ndarray], name: str
-    ) -> None:
-        """A BuildError unless the rebound block has the ports, state and arrays it had."""
-        block = self.system.blocks[layout.path]
-        if (bound.input_widths(), bound.output_widths(), bound.n_states()) != (
-            block.input_widths(),
-            block.output_widths(),
-            block.n_states(),
-        ) or tuple(arrays) != layout.param_names:
-            raise BuildError("this change alters the block's structure: rebuild the diagram", name)
-        for slot, new in zip(layout.param_slots, arrays.values(), strict=True):
-            old = self._params[slot]
-            if new.shape != old.shape or new.dtype != old.dtype:
-                raise BuildError(
-                    f"this change alters the shape of kernel array {slot} of {layout.path}: "
-                    "rebuild the diagram",
-                    name,
-                )
 
     def results(self) -> Results:
         """Everything logged so far, with metadata and timings."""
@@ -541,3 +420,15 @@ class Simulator:
         meta["timing"]["run_s"] = self.run_s
         meta["samples"] = int(columns.shape[0])
         return Results(np.arange(columns.shape[0]) * self.system.Ts, self._split(columns), meta)
+
+
+def _refuse_structural(block: Block, param: str, name: str) -> None:
+    """A BuildError keyed `name` when parameter `param` of `block` sizes what the compiled
+    loop holds (its ports, state or kernels; the rate sets when the block runs)."""
+    declared = block.declared_params().get(param)
+    if param == "rate" or (declared is not None and declared.structural):
+        raise BuildError(
+            f"parameter {param!r} is structural (it changes the block's ports/state/kernels): "
+            "rebuild the diagram",
+            name,
+        )

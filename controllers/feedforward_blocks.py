@@ -1,4 +1,5 @@
-"""Feedforward blocks: acceleration, snap with constant and with time-varying compliance.
+"""Feedforward blocks: none, acceleration, snap with a constant compliance, and the bases that
+every feedforward block shares (the LTV ones are in controllers.ltv_blocks).
 
 Every feedforward block has inputs ref (the setpoint's [p, v, a, j, s]) and poi ([r_p, r_p', r_p''])
 and output u, the force. It evaluates the reference at t_k + advance (default half its sample time:
@@ -13,26 +14,44 @@ of that copy read them.
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable
-from functools import cache
 from typing import ClassVar
 
-import numba
 import numpy as np
 
-from blocks import BuildError, Wiring, kernel, register
-from controllers.block_params import BeamModel, RigidBodyModel, optional_param, optional_value
+from blocks import BuildError, Param, Wiring, kernel, register
+from blocks.deprecation import moved_names
 from controllers.drivers import Drivers, bind_drivers
+from controllers.feasibility import nominal_compliance
 from controllers.feedforward import (
     acceleration_feedforward,
     compliance_coefficients,
-    eval_compliance,
-    nominal_compliance,
     snap_feedforward,
 )
 from controllers.poi import PoiEvaluator
 from controllers.setpoint import phase_state
+from plants.beam_blocks import ElasticBeamParams, RigidBodyParams
 from plants.compliance import StaticCompliance, compliance_model
+from plants.parameters import BeamParameters
+
+
+class RigidBodyModel(RigidBodyParams):
+    """The rigid-body mass m = rho A L of the beam, or an explicit mass, for the laws."""
+
+    mass = Param(doc="moving mass m [kg]; empty: rho A L", optional=True, positive=True)
+
+    def model_mass(self) -> float:
+        """The mass the feedforward laws use [kg]."""
+        return float(self.rho * self.A * self.L) if self.mass is None else float(self.mass)
+
+
+class BeamModel(RigidBodyModel, ElasticBeamParams):
+    """Rigid-body mass plus the bending stiffness EI, for the compliance C(r) and the modes."""
+
+    def beam(self) -> BeamParameters:
+        """The beam as BeamParameters (its damping is the plant's business, not the model's)."""
+        return BeamParameters(
+            L=float(self.L), A=float(self.A), rho=float(self.rho), E=float(self.E), I=float(self.I)
+        )
 
 
 class Feedforward(RigidBodyModel):
@@ -42,16 +61,12 @@ class Feedforward(RigidBodyModel):
     outputs = {"u": 1}
     feedthrough = {"u": ()}
     uses_poi: ClassVar[bool] = True
-    advance = optional_param(
-        "evaluate the reference at t_k + advance [s]; empty: half the block's sample time"
+    advance = Param(
+        doc="evaluate the reference at t_k + advance [s]; empty: half the block's sample time",
+        optional=True,
+        minimum=0.0,
     )
     _drivers: Drivers | None = None
-
-    def check(self) -> None:
-        super().check()
-        advance = optional_value(self, "advance")
-        if advance is not None and advance < 0.0:
-            raise BuildError(f"must be >= 0, got {advance!r}", "advance")
 
     def bind(self, wiring: Wiring) -> Feedforward:
         """A copy that knows its checked drivers in `wiring`, for kernel_params and kernels."""
@@ -76,8 +91,7 @@ class Feedforward(RigidBodyModel):
 
     def advance_time(self, dt: float) -> float:
         """The advance [s]: as given, or dt / 2."""
-        advance = optional_value(self, "advance")
-        return dt / 2.0 if advance is None else advance
+        return dt / 2.0 if self.advance is None else float(self.advance)
 
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
         return self.driven_kernel_params(dt, self.drivers())
@@ -147,25 +161,25 @@ class SnapLTIFeedforward(CompliantFeedforward):
     """u = m a_d - m^2 C0 s_d with a constant C0 (eq. 4): C(r_nominal), or C's time mean."""
 
     type_name = "ff_snap_lti"
-    r_nominal = optional_param(
-        "nominal POI position for C0 [m]; empty: C0 = time mean of C(r_p(t)) over the run "
-        "(over one POI period when the run length is not given)"
+    r_nominal = Param(
+        doc="nominal POI position for C0 [m]; empty: C0 = time mean of C(r_p(t)) over the run "
+        "(over one POI period when the run length is not given)",
+        optional=True,
     )
 
     def check(self) -> None:
         super().check()
-        r = optional_value(self, "r_nominal")
-        if r is not None and not 0.0 <= r <= float(self.L):
+        if self.r_nominal is not None and not 0.0 <= float(self.r_nominal) <= float(self.L):
             raise BuildError(
-                f"must lie on the beam [0, {float(self.L):g}] m, got {r!r}", "r_nominal"
+                f"must lie on the beam [0, {float(self.L):g}] m, got {float(self.r_nominal)!r}",
+                "r_nominal",
             )
 
     def nominal_compliance(self, drivers: Drivers, dt: float) -> float:
         """C0 [m/N]: at r_nominal, or the time mean over [0, span] along the POI."""
         model = self.compliance()
-        r = optional_value(self, "r_nominal")
-        if r is not None:
-            return float(model(r))
+        if self.r_nominal is not None:
+            return float(model(float(self.r_nominal)))
         times = drivers.times(drivers.span(), dt)
         return nominal_compliance(model, times, drivers.require_poi().trajectory)
 
@@ -179,25 +193,4 @@ class SnapLTIFeedforward(CompliantFeedforward):
         y.u[0] = snap_feedforward(p.mass[0], a, s, p.C0[0])
 
 
-@cache
-def _snap_ltv_kernel(poi: PoiEvaluator) -> Callable[..., None]:
-    """The output kernel of ff_snap_ltv for one POI evaluator."""
-
-    @numba.njit(error_model="numpy")
-    def output(t, p, x, u, y):
-        at = t + p.advance[0]
-        _, _, a, _, s = phase_state(at, p.times, p.states, p.snaps)
-        C = eval_compliance(p.compliance, poi(at, p.poi)[0])[0]
-        y.u[0] = snap_feedforward(p.mass[0], a, s, C)
-
-    return output
-
-
-@register
-class SnapLTVFeedforward(TimeVaryingFeedforward):
-    """u = m a_d - m^2 C(r_p(t)) s_d, all at t_k + advance (eq. 5)."""
-
-    type_name = "ff_snap_ltv"
-
-    def kernels(self) -> tuple[Callable[..., None], None]:
-        return _snap_ltv_kernel(self.poi_evaluator()), None
+__getattr__ = moved_names(__name__, {"SnapLTVFeedforward": "controllers.ltv_blocks"})

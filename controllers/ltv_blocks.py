@@ -1,15 +1,16 @@
-"""The LTV inverse feedforward blocks: the compliance inverse (eq. 6), the resonant one (eq. 10-15).
+"""The LTV feedforward blocks: snap with C(r_p(t)) (eq. 5), the compliance inverse (eq. 6), the
+resonant inverse (eq. 10-15).
 
-Each integrates its 2-state ODE online: the state at sample k is the inverse's state at
-t_k + advance, and the update advances it by one sample with `substeps` RK4 steps, the reference
-and POI evaluated analytically at every stage (controllers.feedforward.ltv_functions). The
-inverse starts at rest at t = advance, exact when the reference is still at rest then (checked).
-Building checks the law over every time the kernels evaluate (D > 0, or C != 0), then the RK4
-stability of its ODE there (controllers.feedforward.stiffest_point): substeps "auto" takes the
-fewest >= 4 that are stable (said in a warning when more than 4), a given count that is too few
-is refused, and so is a design that would need more than 10^4. At run time a force beyond
-divergence_ratio times the rigid-body peak m max|a_d| is written as NaN, which stops the run
-naming this block's u.
+The snap law evaluates C(r_p(t)) at t_k + advance. The inverses integrate their 2-state ODE
+online: the state at sample k is the inverse's state at t_k + advance, and the update advances it
+by one sample with `substeps` RK4 steps, the reference and POI evaluated analytically at every
+stage (controllers.ltv.ltv_functions). The inverse starts at rest at t = advance, exact when the
+reference is still at rest then (checked). Building checks the law over every time the kernels
+evaluate (D > 0, or C != 0), then the RK4 stability of its ODE there
+(controllers.stiffness.stiffest_point): substeps "auto" takes the fewest >= 4 that are stable
+(said in a warning when more than 4), a given count that is too few is refused, and so is a
+design that would need more than 10^4. At run time a force beyond divergence_ratio times the
+rigid-body peak m max|a_d| is written as NaN, which stops the run naming this block's u.
 """
 
 from __future__ import annotations
@@ -24,29 +25,50 @@ import numpy as np
 from numpy.typing import NDArray
 
 from blocks import BuildError, Param, Wiring, register
-from controllers.block_params import optional_param, optional_value
 from controllers.drivers import Drivers
-from controllers.feedforward import (
+from controllers.feasibility import check_compliance_invertible, check_feasibility
+from controllers.feedforward import eval_compliance, snap_feedforward
+from controllers.feedforward_blocks import TimeVaryingFeedforward
+from controllers.ltv import (
     COMPLIANCE_INVERSE,
     RESONANT,
     RESONANT_PRINTED_K1,
-    RK4_MARGIN,
     LTVInverse,
-    Stiffness,
-    check_compliance_invertible,
-    check_feasibility,
-    inverse_eigenvalues,
     inverse_gains,
     ltv_functions,
-    stiffest_point,
 )
-from controllers.feedforward_blocks import TimeVaryingFeedforward
 from controllers.poi import FloatArray, PoiEvaluator, compliance_in_time
+from controllers.setpoint import phase_state
+from controllers.stiffness import RK4_MARGIN, Stiffness, inverse_eigenvalues, stiffest_point
 from plants.modes import beam_modes
 
 AUTO = "auto"  # substeps: chosen at build from the stiffness along the trajectory
 AUTO_LEAST = 4  # fewest substeps auto chooses: RK4 accurate to ~1e-5 of the flexible part
 MAX_SUBSTEPS = 10**4  # most substeps per sample: bounds the cost of a run
+
+
+@cache
+def _snap_ltv_kernel(poi: PoiEvaluator) -> Callable[..., None]:
+    """The output kernel of ff_snap_ltv for one POI evaluator."""
+
+    @numba.njit(error_model="numpy")
+    def output(t, p, x, u, y):
+        at = t + p.advance[0]
+        _, _, a, _, s = phase_state(at, p.times, p.states, p.snaps)
+        C = eval_compliance(p.compliance, poi(at, p.poi)[0])[0]
+        y.u[0] = snap_feedforward(p.mass[0], a, s, C)
+
+    return output
+
+
+@register
+class SnapLTVFeedforward(TimeVaryingFeedforward):
+    """u = m a_d - m^2 C(r_p(t)) s_d, all at t_k + advance (eq. 5)."""
+
+    type_name = "ff_snap_ltv"
+
+    def kernels(self) -> tuple[Callable[..., None], None]:
+        return _snap_ltv_kernel(self.poi_evaluator()), None
 
 
 @cache
@@ -93,7 +115,9 @@ class LTVInverseFeedforward(TimeVaryingFeedforward):
         maximum=MAX_SUBSTEPS,
     )
     divergence_ratio = Param(
-        100.0, "stop the run when |u| exceeds this multiple of the rigid-body peak m max|a_d|"
+        100.0,
+        "stop the run when |u| exceeds this multiple of the rigid-body peak m max|a_d|",
+        positive=True,
     )
     state_size = 2
     # What makes the inverse stiff (the key of a too-stiff error) and what would ease it.
@@ -102,19 +126,12 @@ class LTVInverseFeedforward(TimeVaryingFeedforward):
     chosen_substeps: int | None = None  # the RK4 steps per sample it runs: set by bind
 
     def law(self) -> int:
-        """The controllers.feedforward law code."""
+        """The controllers.ltv law code."""
         raise NotImplementedError
 
     def resonance(self) -> tuple[float, float]:
         """(omega_s, zeta_s) of the model; eq. 6 has none (zeros, unused)."""
         return 0.0, 0.0
-
-    def check(self) -> None:
-        super().check()
-        if not float(self.divergence_ratio) > 0.0:
-            raise BuildError(
-                f"must be > 0, got {float(self.divergence_ratio)!r}", "divergence_ratio"
-            )
 
     def check_drivers(self, drivers: Drivers) -> None:
         """The inverse starts at rest at t = advance: the reference must not have started."""
@@ -236,7 +253,11 @@ class ResonantFeedforward(LTVInverseFeedforward):
     type_name = "ff_resonant_ltv"
     stiff_key = "omega_s"
     stiff_remedy = "a lower omega_s keeps D = 1 + omega_s^2 m C(t) farther from 0"
-    omega_s = optional_param("model resonance [rad/s]; empty: the beam's first mode omega_1")
+    omega_s = Param(
+        doc="model resonance [rad/s]; empty: the beam's first mode omega_1",
+        optional=True,
+        positive=True,
+    )
     zeta_s = Param(0.15, "model damping", minimum=0.0)
     k1_form = Param(
         "corrected",
@@ -245,20 +266,13 @@ class ResonantFeedforward(LTVInverseFeedforward):
         choices=("corrected", "printed"),
     )
 
-    def check(self) -> None:
-        super().check()
-        omega_s = optional_value(self, "omega_s")
-        if omega_s is not None and not omega_s > 0.0:
-            raise BuildError(f"must be > 0, got {omega_s!r}", "omega_s")
-
     def law(self) -> int:
         return RESONANT if self.k1_form == "corrected" else RESONANT_PRINTED_K1
 
     def resonance(self) -> tuple[float, float]:
-        omega_s = optional_value(self, "omega_s")
-        if omega_s is None:
-            omega_s = float(beam_modes(self.beam(), 1).omega[0])
-        return omega_s, float(self.zeta_s)
+        if self.omega_s is None:
+            return float(beam_modes(self.beam(), 1).omega[0]), float(self.zeta_s)
+        return float(self.omega_s), float(self.zeta_s)
 
     def check_drivers(self, drivers: Drivers) -> None:
         """Feasibility (eq. 16): D = 1 + omega_s^2 m C(r_p(t)) > 0 over the run."""

@@ -21,10 +21,10 @@ from numpy.typing import NDArray
 from scipy.optimize import brentq, minimize_scalar
 
 from controllers.pid import DiscreteStateSpace
-from plants.fd import oscillator_zoh, rigid_zoh
 from plants.lti import modal_state_space
 from plants.modes import beam_modes
 from plants.parameters import BeamParameters
+from plants.zoh import oscillator_zoh, rigid_zoh
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
@@ -169,24 +169,6 @@ def margins_at(
     pm, w_pm = _phase_margin(loop, omega, values)
     mm, w_mm = _modulus_margin(loop, omega, values)
     return LoopMargins(r_p, radius < 1.0, radius, gm, w_gm * hz, pm, w_pm * hz, mm, w_mm * hz)
-
-
-def loop_margins(
-    params: BeamParameters,
-    controller: DiscreteStateSpace,
-    Ts: float,
-    positions: Iterable[float],
-    n_modes: int = 5,
-    f_min_hz: float = 0.1,
-    n_points: int = 6000,
-) -> list[LoopMargins]:
-    """LoopMargins of the sampled loop with the plant frozen at each r_p in positions."""
-    omega = frequency_grid(Ts, f_min_hz, n_points)
-    r = [float(value) for value in positions]
-    plants = discrete_plants(params, n_modes, r, Ts)
-    return [
-        margins_at(plant, controller, Ts, r_p, omega) for r_p, plant in zip(r, plants, strict=True)
-    ]
 
 
 def unstable_positions(

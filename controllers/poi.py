@@ -51,7 +51,7 @@ def poi_cosine_array(
 
 
 def poi_position(t: ArrayLike, r0: float = R0, w: float = OMEGA) -> FloatArray:
-    """r_p(t) of the cosine POI, the trajectory the checks of controllers.feedforward sample."""
+    """r_p(t) of the cosine POI, the trajectory the checks of controllers.feasibility sample."""
     return poi_cosine_array(t, r0, w)[0]
 
 

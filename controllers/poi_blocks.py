@@ -81,11 +81,7 @@ class PoiCosine(PoiSource):
 
     type_name = "poi_cosine"
     r0 = Param(R0, "amplitude: r_p sweeps [0, 2 r0] [m]", minimum=0.0)
-    omega = Param(OMEGA, "angular frequency [rad/s]")
-
-    def check(self) -> None:
-        if not float(self.omega) > 0.0:
-            raise BuildError(f"must be > 0, got {float(self.omega)!r}", "omega")
+    omega = Param(OMEGA, "angular frequency [rad/s]", positive=True)
 
     def evaluator(self) -> tuple[PoiEvaluator, FloatArray]:
         return poi_cosine_at, np.array([float(self.r0), float(self.omega)])
@@ -123,11 +119,11 @@ class PoiFunction(PoiSource):
         "or 'module:function'",
         kind="function",
     )
-    period = Param(1.0, "span [0, period] build-time checks cover without a run length [s]")
+    period = Param(
+        1.0, "span [0, period] build-time checks cover without a run length [s]", positive=True
+    )
 
     def check(self) -> None:
-        if not float(self.period) > 0.0:
-            raise BuildError(f"must be > 0, got {float(self.period)!r}", "period")
         values = np.asarray(self.function(0.0), dtype=float)
         if values.shape != (3,):
             raise BuildError(

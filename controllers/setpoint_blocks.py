@@ -114,7 +114,11 @@ class ScanSequenceSetpoint(PlannedSetpoint):
 
     type_name = "scan_sequence"
     n_moves = Param(
-        2, "number of moves (forward, back, forward, ...)", kind="integer", maximum=10**6
+        2,
+        "number of moves (forward, back, forward, ...)",
+        kind="integer",
+        maximum=10**6,
+        structural=True,
     )
     dwell = Param(0.05, "rest between the end of a move and the start of the next [s]")
 

@@ -11,17 +11,15 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any, Protocol
 
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from numpy.typing import ArrayLike
 
 from blocks import Results
 from blocks.files import atomic_write
-from plants.compliance import static_compliance
-from plants.lti import plot_bode
-from plants.modes import beam_modes
-from plants.parameters import BeamParameters
 
 SCAN_COLOUR = "#f2d7a6"
 DERIVATIVES = (
@@ -36,6 +34,20 @@ MARGIN = 0.1  # of the data's span, around the data of a zoomed panel
 DECADES_BELOW_BEST = 2  # a log panel of |e| shows this far below the best variant's peak
 LABELLED_COLUMNS = 10  # a wider logged signal is drawn as an image
 ENVELOPE_POINTS = 300  # chunks of a log panel of |e|
+BODE_POINTS = 2000
+BODE_LOWEST_HZ = 10.0
+BODE_HIGHEST_HZ = 1e4  # at least: the grid reaches past the Nyquist frequency and the top mode
+
+
+class FrozenPlant(Protocol):
+    """A plant whose Bode plot can be drawn: its response with the POI frozen at each r_p, and
+    the modes of that model (their omega [rad/s] bound the frequency grid)."""
+
+    def frequency_response(self, positions: ArrayLike, omega: ArrayLike) -> np.ndarray: ...
+
+    def bode_modes(self) -> int: ...
+
+    def frozen_modes(self) -> Any: ...
 
 
 def save(figure: Figure, path: Path) -> Path:
@@ -75,12 +87,13 @@ def _zoom_limits(values: Sequence[np.ndarray]) -> tuple[float, float]:
 
 
 def compliance_over_trajectory(
-    params: BeamParameters, t: np.ndarray, r_p: np.ndarray, title: str
+    t: np.ndarray, r_p: np.ndarray, compliance: np.ndarray, title: str
 ) -> Figure:
-    """The static compliance C(r_p(t)) seen along the POI trajectory (Fig. 6), and r_p(t)."""
+    """The static compliance C(r_p(t)) [m/N] seen along the POI trajectory (Fig. 6), and
+    r_p(t)."""
     figure = Figure(figsize=(7, 3.6), layout="constrained")
     ax = figure.subplots()
-    ax.plot(t, static_compliance(params, r_p) * 1e9, color="C0", label="C(r_p(t))")
+    ax.plot(t, compliance * 1e9, color="C0", label="C(r_p(t))")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("compliance C [nm/N]", color="C0")
     twin = ax.twinx()
@@ -210,21 +223,39 @@ def error_all(
     return figure
 
 
-def _bode_frequencies(params: BeamParameters, n_modes: int, nyquist_hz: float) -> np.ndarray:
-    """A log grid from 10 Hz past both the Nyquist frequency and the highest mode."""
-    top_mode = beam_modes(params, n_modes).omega.max(initial=0.0) / (2.0 * np.pi)
-    return np.geomspace(10.0, max(1e4, 2.0 * top_mode, 2.0 * nyquist_hz), 2000)
+def _bode_frequencies(plant: FrozenPlant, nyquist_hz: float) -> np.ndarray:
+    """A log grid from 10 Hz past both the Nyquist frequency and the plant's highest mode."""
+    top_mode = plant.frozen_modes().omega.max(initial=0.0) / (2.0 * np.pi)
+    top = max(BODE_HIGHEST_HZ, 2.0 * top_mode, 2.0 * nyquist_hz)
+    return np.geomspace(BODE_LOWEST_HZ, top, BODE_POINTS)
 
 
-def plant_bode(
-    params: BeamParameters, n_modes: int, positions: Sequence[float], Ts: float, name: str
-) -> Figure:
+def _bode_axes(
+    axes: Sequence[Axes], freqs: np.ndarray, positions: np.ndarray, response: np.ndarray
+) -> None:
+    """Magnitude [dB] and phase [deg] of each frozen r_p's response, a line each; the phase
+    unwrapped relative to the rigid body's -180 deg, so that it reads -180 at low frequency."""
+    magnitude, phase = axes
+    for r_p, g in zip(positions, response, strict=True):
+        label = f"r_p = {r_p:g} m"
+        magnitude.semilogx(freqs, 20.0 * np.log10(np.abs(g)), label=label)
+        phase.semilogx(freqs, np.degrees(np.unwrap(np.angle(-g))) - 180.0, label=label)
+    phase.set_ylabel("phase [deg]")
+    phase.set_xlabel("frequency [Hz]")
+
+
+def plant_bode(plant: FrozenPlant, positions: Sequence[float], Ts: float, name: str) -> Figure:
     """The plant `name` from force u [N] to the POI position y(r_p) [m], frozen at several r_p
     (magnitude and phase), with the Nyquist frequency of its sample time Ts marked."""
     nyquist = 0.5 / Ts
+    n_modes = plant.bode_modes()
+    freqs = _bode_frequencies(plant, nyquist)
+    r_list = np.atleast_1d(np.asarray(positions, dtype=float))
+    response = plant.frequency_response(r_list, 2.0 * np.pi * freqs)
     figure = Figure(figsize=(7, 6), layout="constrained")
     axes = figure.subplots(2, 1, sharex=True)
-    plot_bode(params, n_modes, positions, _bode_frequencies(params, n_modes, nyquist), ax=axes)
+    _bode_axes(axes, freqs, r_list, response)
+    axes[0].legend(title=f"{n_modes} modes")
     for ax in axes:
         ax.axvline(nyquist, color="0.3", ls=":", lw=1.2)
     axes[0].text(

@@ -13,32 +13,29 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from blocks import BuildError, Logger, LtvffError, Results, SimulationError, Spec, System
+from blocks.deprecation import moved_names
 from blocks.files import write_text_atomic
 from blocks.sampling import spec_samples
-from ltvff import figures
+from ltvff.job_figures import compare_figures, run_figures, signal_figures
 from ltvff.metrics import comparison_document, error_metrics, metrics_document, write_json
 from ltvff.outputs import claim_folder, named, write_spec
-from ltvff.study import (
-    StudySettings,
-    Variant,
-    check_run,
-    check_study,
-    logged,
-    override_lines,
-    override_notes,
-    plant_block,
-    refuse_untaken,
-    study_settings,
-    variants,
-)
+from ltvff.overrides import override_lines, override_notes
+from ltvff.settings import StudySettings, study_settings
+from ltvff.study import ResolvedStudy, check_run, logged, resolve_study
+from ltvff.variants import Variant, refuse_untaken, variants
 
 if TYPE_CHECKING:
-    from ltvff.recording import RerunRecording
+    from ltvff.recording import BeamView, RerunRecording
 
-BODE_POSITIONS = (0.0, 0.1, 0.2, 0.3)
+__getattr__ = moved_names(
+    __name__,
+    {
+        "BODE_POSITIONS": "ltvff.job_figures:BODE_POSITIONS",
+        "paper_study": "ltvff.settings:paper_study",
+    },
+)
+
 METRIC_HEADINGS = (
     ("scan_max_abs_e", "scan max abs e [nm]"),
     ("scan_rms_e", "scan RMS e [nm]"),
@@ -50,104 +47,84 @@ METRIC_HEADINGS = (
 
 @dataclass
 class Outcome:
-    """One variant's run: its results (possibly partial), metrics, or why it failed."""
+    """One variant's run: its resolved study, its results (possibly partial), metrics, or why
+    it failed."""
 
     system: System | None = None
+    study: ResolvedStudy | None = None
     results: Results | None = None
     metrics: dict[str, float] | None = None
-    scan: tuple[float, float] | None = None
     error: str | None = None
     files: list[Path] = field(default_factory=list)
+
+    @property
+    def scan(self) -> tuple[float, float] | None:
+        """The scanning interval of a measured run (None: a plain diagram, or not built)."""
+        return None if self.study is None else self.study.scan
 
 
 def measure(
     spec: Spec,
     settings: StudySettings,
     mode: str = "compiled",
-    loggers: Callable[[System], list[Logger]] | None = None,
+    loggers: Callable[[ResolvedStudy], list[Logger]] | None = None,
 ) -> Outcome:
     """Build, run and measure one spec for its sim.t_end (refused before the build when it is
-    missing or too many samples); a numerical stop is an outcome, not an exception."""
+    missing or too many samples), its study resolved once against the build (the loggers made
+    from it); a numerical stop is an outcome, not an exception."""
     samples = spec_samples(spec.sim())
     system = spec.build(mode=mode)
-    studied = "study" in spec.data  # a plain diagram has no error signal to measure
-    outcome = Outcome(system=system, scan=check_study(settings, system) if studied else None)
+    study = resolve_study(settings, system)
+    outcome = Outcome(system=system, study=study)
     try:
-        outcome.results = system.run(samples=samples, loggers=loggers(system) if loggers else [])
+        outcome.results = system.run(samples=samples, loggers=loggers(study) if loggers else [])
     except SimulationError as exc:
         outcome.results, outcome.error = exc.results, str(exc)
         return outcome
-    if not studied:
+    if study.scan is None:  # a plain diagram has no error signal to measure
         return outcome
-    error = logged(outcome.results, settings.error, "study.error")
-    outcome.metrics = error_metrics(outcome.results.t, error, outcome.scan, settings.T_w)
+    error = logged(outcome.results, study.error, "study.error")
+    outcome.metrics = error_metrics(outcome.results.t, error, study.scan, study.window)
     return outcome
 
 
-def _recording(
-    settings: StudySettings, path: Path, made: list[RerunRecording]
-) -> Callable[[System], list[Logger]]:
+def _beam_view(study: ResolvedStudy) -> BeamView | None:
+    """The beam drawn deforming in the recording, when the study's plant logs its shape: the
+    POI and the sensors as points on it."""
+    from ltvff.recording import BeamPoints, BeamView
+
+    plant = study.plant
+    if plant is None or f"{plant.path}.shape" not in study.logged:
+        return None
+    name = plant.path
+    return BeamView(
+        shape=f"{name}.shape",
+        positions=plant.block.display_positions(),
+        exaggeration=study.settings.exaggeration,
+        rigid=f"{name}.y_rb",
+        points=(
+            BeamPoints(f"{name}.y", plant.poi, "POI"),
+            BeamPoints(f"{name}.y_sensors", plant.block.sensors, "sensors"),
+        ),
+    )
+
+
+def _recording(path: Path, made: list[RerunRecording]) -> Callable[[ResolvedStudy], list[Logger]]:
     """The loggers of `ltvff run`: a rerun recording to `path`, the study's signals titled with
     their units, with the beam view when there is a plant, kept in `made` so that it can be
     shown to a viewer once every file is written."""
 
-    def make(system: System) -> list[Logger]:
-        from ltvff.recording import BeamPoints, BeamView, RerunRecording
+    def make(study: ResolvedStudy) -> list[Logger]:
+        from ltvff.recording import RerunRecording
 
-        plant = plant_block(settings, system)
-        beam = None
-        if plant is not None and f"{settings.plant}.shape" in system.logged:
-            name = settings.plant
-            r_p = system.source_of(name, "r_p")
-            beam = BeamView(
-                shape=f"{name}.shape",
-                positions=plant.display_positions(),
-                exaggeration=settings.exaggeration,
-                rigid=f"{name}.y_rb",
-                points=(
-                    BeamPoints(f"{name}.y", r_p, "POI"),
-                    BeamPoints(f"{name}.y_sensors", plant.sensors, "sensors"),
-                ),
-            )
-        made.append(RerunRecording(path, titles=_titles(settings, system), beam=beam))
+        made.append(RerunRecording(path, titles=dict(study.titles), beam=_beam_view(study)))
         return made[-1:]
 
     return make
 
 
-def _titles(settings: StudySettings, system: System) -> dict[str, str]:
-    """The logged signals the study knows, named for what they are with their units: the
-    error, the setpoint, a beam plant's outputs and r_p, and the forces driving it [N]."""
-    titles = {settings.error: "tracking error e [m]"}
-    if settings.setpoint is not None:
-        titles[f"{settings.setpoint}.ref"] = "setpoint"
-    plant = plant_block(settings, system)
-    if plant is not None and "r_p" in plant.input_widths():
-        name = str(settings.plant)
-        titles |= {
-            system.source_of(name, "r_p"): "POI position on the beam r_p [m]",
-            f"{name}.y": "displacement at the POI y [m]",
-            f"{name}.y_rb": "rigid-body position y_rb [m]",
-            f"{name}.y_sensors": "displacement at the sensors y_sensors [m]",
-            f"{name}.shape": "beam deflection without rigid motion [m]",
-        }
-        titles |= {force: f"force {force} [N]" for force in _forces(system, name)}
-    if settings.feedforward is not None:
-        titles[settings.feedforward] = "feedforward force u_ff [N]"
-    return {signal: title for signal, title in titles.items() if signal in system.logged}
-
-
-def _forces(system: System, plant: str) -> list[str]:
-    """The signal driving the plant's force input and, when a sum block makes it, its terms."""
-    force = system.source_of(plant, "force")
-    path = force.rpartition(".")[0]
-    block = system.blocks[path]
-    terms = block.input_widths() if block.type_name == "sum" else {}
-    return [force, *(system.source_of(path, port) for port in terms)]
-
-
 def run_variant(spec: Spec, name: str | None = None) -> Variant:
-    """What `ltvff run` runs: the spec itself, or its variant `name` (ltvff.study.variants:
+    """What `ltvff run` runs: the spec itself, or its variant `name` (ltvff.variants.variants:
     --set on top; an override it does not take is refused), named for its default folder:
     sim.name = <scenario>, or <scenario>_<name>."""
     if name is None:
@@ -176,17 +153,16 @@ def run_job(
     is checked first (claim_folder); then the recording sent to a viewer, spawned or the one
     at `connect`, when asked: every file is written before a viewer is contacted."""
     chosen = run_variant(spec, variant)
-    settings = study_settings(chosen.spec)
     viewer = spawn or connect is not None
     if viewer:
         _check_viewer(rerun, spawn, connect)
     check_run(chosen)
     claim_folder(out, chosen.spec, "run", force)
     made: list[RerunRecording] = []
-    loggers = _recording(settings, out / "recording.rrd", made) if rerun else None
-    outcome = measure(chosen.spec, settings, mode, loggers)
-    results = outcome.results
-    assert results is not None and outcome.system is not None
+    loggers = _recording(out / "recording.rrd", made) if rerun else None
+    outcome = measure(chosen.spec, study_settings(chosen.spec), mode, loggers)
+    results, study = outcome.results, outcome.study
+    assert results is not None and study is not None
     outcome.files.append(results.save(out / "results.npz"))
     outcome.files.append(write_spec(out, chosen.spec, "run"))
     outcome.files += [recording.path for recording in made if recording.path is not None]
@@ -196,9 +172,9 @@ def run_job(
         notes = override_notes(spec.overrides, {chosen.name: chosen})
         document = _metrics(spec.name, outcome, notes, variant)
         outcome.files.append(write_json(out / "metrics.json", document))
-        outcome.files += _run_figures(settings, outcome, out)
+        outcome.files += run_figures(study, results, out)
     else:
-        outcome.files += _signal_figures(spec.name, results, out)
+        outcome.files += signal_figures(spec.name, results, out)
     if viewer:
         _show(made[0], spawn, connect, out)
     return outcome
@@ -250,61 +226,6 @@ def _metrics(
     )
 
 
-def paper_study(settings: StudySettings) -> bool:
-    """Whether the study has the paper's pieces (plant, setpoint, feedforward): only then are
-    its figures named and titled for the paper's (fig6_*, fig7_*, fig8a_*, fig8b_*)."""
-    return None not in (settings.plant, settings.setpoint, settings.feedforward)
-
-
-def _run_figures(settings: StudySettings, outcome: Outcome, out: Path) -> list[Path]:
-    """error.png, the setpoint and compliance figures and bode.png of a study's run (paper
-    names and titles only for the paper's study)."""
-    system, results, scan = outcome.system, outcome.results, outcome.scan
-    assert system is not None and results is not None and scan is not None
-    t, paper = results.t, paper_study(settings)
-    error = logged(results, settings.error, "study.error")
-    title = f"Tracking error {settings.error} of {system.name}"
-    figure = figures.tracking_error(t, {system.name: error}, scan, title, settings.error)
-    written = [figures.save(figure, out / "error.png")]
-    reference = results.get(f"{settings.setpoint}.ref")
-    if settings.setpoint is not None and reference is not None and reference.shape[1:] == (5,):
-        title, name = _paper_figure(
-            paper, 7, "setpoint", f"setpoint and its derivatives ({settings.setpoint}.ref)"
-        )
-        written.append(figures.save(figures.setpoint(t, reference, scan, title), out / name))
-    plant = plant_block(settings, system)
-    if plant is not None:
-        n_modes = int(plant.parameters.get("n_modes", 5))
-        beam = plant.beam_parameters(n_modes)
-        r_p = system.source_of(str(settings.plant), "r_p")
-        if r_p in results:
-            title, name = _paper_figure(
-                paper, 6, "compliance", "compliance at the moving point of interest"
-            )
-            figure = figures.compliance_over_trajectory(beam, t, results[r_p], title)
-            written.append(figures.save(figure, out / name))
-        figure = figures.plant_bode(beam, n_modes, BODE_POSITIONS, system.Ts, str(settings.plant))
-        written.append(figures.save(figure, out / "bode.png"))
-    return written
-
-
-def _paper_figure(paper: bool, number: int, stem: str, title: str) -> tuple[str, str]:
-    """Title and file name of a figure the paper has: 'Fig. N: ...' in figN_STEM.png for the
-    paper's study, else the plain title in STEM.png."""
-    if paper:
-        return f"Fig. {number}: {title}", f"fig{number}_{stem}.png"
-    return title, f"{stem}.png"
-
-
-def _signal_figures(name: str, results: Results, out: Path) -> list[Path]:
-    """signals.png: every logged signal of a run without a [study] (none when nothing is
-    logged)."""
-    if not len(results):
-        return []
-    figure = figures.logged_signals(results, f"Logged signals of {name}")
-    return [figures.save(figure, out / "signals.png")]
-
-
 def compare_job(
     spec: Spec,
     out: Path,
@@ -353,7 +274,8 @@ def compare_job(
     table = comparison_table(document)
     write_text_atomic(out / "comparison.md", table)
     report(table)
-    _compare_figures(study_settings(spec), done, out)
+    runs = {name: o.results for name, o in done.items() if o.results is not None}
+    compare_figures(study_settings(spec), runs, first.scan, out)
     return document
 
 
@@ -380,32 +302,3 @@ def comparison_table(document: dict[str, Any]) -> str:
     notes = [f"- {name} failed: {error}" for name, error in document.get("failed", {}).items()]
     notes += override_lines(document.get("overrides", []))
     return "\n".join([*lines, *([""] if notes else []), *notes]) + "\n"
-
-
-def _compare_figures(settings: StudySettings, done: dict[str, Outcome], out: Path) -> None:
-    """error_all.png of every variant; for the paper's study fig8b_error.png (snap_lti and
-    resonant_ltv) and fig8a_feedforward.png (their forces beyond acc)."""
-    first = next(iter(done.values()))
-    assert first.results is not None and first.scan is not None
-    t, scan = first.results.t, first.scan
-    errors = {
-        name: logged(o.results, settings.error, "study.error")
-        for name, o in done.items()
-        if o.results is not None
-    }
-    figures.save(figures.error_all(t, errors, scan, settings.error), out / "error_all.png")
-    paper = [name for name in ("snap_lti", "resonant_ltv") if name in done]
-    if not (paper and paper_study(settings)):
-        return
-    title = f"Fig. 8b: tracking error {settings.error} of {' and '.join(paper)}"
-    figure = figures.tracking_error(t, {n: errors[n] for n in paper}, scan, title, settings.error)
-    figures.save(figure, out / "fig8b_error.png")
-    if "acc" in done:
-
-        def force(name: str) -> np.ndarray:
-            results = done[name].results
-            assert results is not None
-            return logged(results, settings.feedforward or "", "study.feedforward")
-
-        figure = figures.feedforward_difference(t, {n: force(n) for n in paper}, force("acc"), scan)
-        figures.save(figure, out / "fig8a_feedforward.png")

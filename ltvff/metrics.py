@@ -106,7 +106,7 @@ def error_metrics(
     scan_interval: tuple[float, float],
     T_w: float = DEFAULT_T_W,
 ) -> dict[str, float]:
-    """The metrics of the issue: over the scan, max |e|, RMS e, max |MA|, max MSD; max |e| overall.
+    """The study's metrics: over the scan, max |e|, RMS e, max |MA|, max MSD; max |e| overall.
 
     t: uniformly spaced sample times [s]; e: the error, one value per sample; scan_interval:
     [t0, t1) in seconds; T_w: the MA/MSD window [s], a positive multiple of Ts.

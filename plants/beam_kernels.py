@@ -1,4 +1,5 @@
-"""Allocation-free numba arithmetic of the beam plants, shared by block kernels and benchmarks.
+"""Allocation-free numba arithmetic of the beam plants, shared by block kernels and benchmarks,
+and the oscillator bank's update kernel with the layout of its arrays (bank_arrays).
 
 State layouts (one flat vector per block):
     oscillator bank (modal plant, FD exact):  [y_rb, y_rb', eta_1 .. eta_n, eta_1' .. eta_n']
@@ -41,6 +42,25 @@ def bank_step(
         eta, rate = x[2 + i], x[2 + n + i]
         x[2 + i] = phi[0, i] * eta + phi[1, i] * rate + gamma[0, i] * u
         x[2 + n + i] = phi[2, i] * eta + phi[3, i] * rate + gamma[1, i] * u
+
+
+def bank_arrays(
+    phi: np.ndarray, gamma: np.ndarray, rigid_phi: np.ndarray, rigid_gamma: np.ndarray
+) -> dict[str, np.ndarray]:
+    """Kernel arrays of the exact ZOH of the rigid body and of n oscillators (phi (n, 2, 2),
+    gamma (n, 2), as plants.zoh returns them), in the layout of bank_step, for bank_update."""
+    return {
+        "rigid_phi": np.ascontiguousarray(rigid_phi),
+        "rigid_gamma": np.ascontiguousarray(rigid_gamma),
+        "phi": np.ascontiguousarray(phi.reshape(-1, 4).T),
+        "gamma": np.ascontiguousarray(gamma.T),
+    }
+
+
+@numba.njit(error_model="numpy")
+def bank_update(t, p, x, u):
+    """Update kernel of the oscillator-bank plants (modal, FD exact): exact ZOH of every mode."""
+    bank_step(x, p.rigid_phi, p.rigid_gamma, p.phi, p.gamma, u.force[0])
 
 
 @inline
@@ -89,7 +109,7 @@ def modal_compliance_dot(
     """sum_i c_i(r) x[offset + i] with the modal compliances
     c_i(r) = H_i (e^{beta_i (r - L)} + e^{-beta_i (r + L)}) + T_i cos(beta_i r):
     the overflow-free form of plants.modes (cosh(beta r)/cosh(beta L) without cosh); the
-    coefficients H_i, T_i come from plants.modal_block.compliance_coefficients.
+    coefficients H_i, T_i come from plants.modes_blocks.compliance_coefficients.
     """
     acc = 0.0
     below, above = r - length, -(r + length)

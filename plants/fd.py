@@ -33,6 +33,7 @@ import scipy.linalg as sla
 from scipy.optimize import brentq
 
 from plants.parameters import BeamParameters
+from plants.zoh import oscillator_zoh, rigid_zoh
 
 _MIN_INTERVALS = 4  # the five-point slope stencils and the boundary rows of K need N >= 4
 _BANDWIDTH = 2  # K and the stepper matrix are pentadiagonal
@@ -180,16 +181,6 @@ def fd_modes(params: BeamParameters, n_intervals: int) -> FDModes:
     )
 
 
-def fd_static_deflection(params: BeamParameters, n_intervals: int) -> tuple[np.ndarray, np.ndarray]:
-    """Nodes and FD quasi-static deflection per unit force (rigid acceleration 1/m removed)."""
-    beam = fd_beam_matrices(params, n_intervals)
-    load = beam.b - beam.mass / beam.total_mass
-    # pin y_0 = 0 to remove the null space (the dropped row 0 lands in the unused band corner)
-    pinned = sla.solveh_banded(beam.K_banded[:, 1:], load[1:])
-    deflection = np.concatenate(([0.0], pinned))
-    return beam.r, deflection - (beam.mass @ deflection) / beam.total_mass
-
-
 def _derivative_weights(offsets: np.ndarray) -> np.ndarray:
     """Weights w with sum w_k p(offsets_k) = p'(0) for every polynomial p of degree < len."""
     powers = np.arange(offsets.size)
@@ -225,25 +216,6 @@ def hermite_output_row(r_nodes: np.ndarray, r_p: float) -> tuple[np.ndarray, np.
     rows[0, j] = rows[2, j + 1] = 1.0
     rows[1], rows[3] = _slope_row(r_nodes, j), _slope_row(r_nodes, j + 1)
     return values @ rows, slopes @ rows
-
-
-def rigid_zoh(mass: float, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact ZOH of the rigid body y_rb'' = u/m: Phi (2x2) and Gamma (2,) on [y_rb, y_rb']."""
-    return np.array([[1.0, Ts], [0.0, 1.0]]), np.array([Ts**2 / (2 * mass), Ts / mass])
-
-
-def oscillator_zoh(
-    omega: np.ndarray, zeta: np.ndarray, gain: np.ndarray, Ts: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Exact ZOH of eta'' + 2 zeta omega eta' + omega^2 eta = gain u: Phi (n,2,2), Gamma (n,2)."""
-    # expm of the 3x3 augmented block [[A, B], [0, 0]] Ts: exact for any damping, batched
-    augmented = np.zeros((omega.size, 3, 3))
-    augmented[:, 0, 1] = Ts
-    augmented[:, 1, 0] = -(omega**2) * Ts
-    augmented[:, 1, 1] = -2.0 * zeta * omega * Ts
-    augmented[:, 1, 2] = gain * Ts
-    exponential = sla.expm(augmented)
-    return exponential[:, :2, :2], exponential[:, :2, 2]
 
 
 @dataclass(frozen=True)

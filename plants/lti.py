@@ -1,9 +1,10 @@
-"""Frozen-POI LTI models of the modal beam: state space, frequency response, Bode plot."""
+"""Frozen-POI LTI models of the modal beam: state space, frequency response, Bode plot, and
+the protocol of the plant blocks that give theirs (FrozenBeamPlant)."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -18,6 +19,16 @@ if TYPE_CHECKING:
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
+
+
+@runtime_checkable
+class FrozenBeamPlant(Protocol):
+    """A plant block whose LTI model with the POI frozen is the modal beam of this module: what
+    a controller checks its loop against (controllers.pid_blocks)."""
+
+    def frozen_model(self) -> tuple[BeamParameters, int]:
+        """The beam, with its damping, and the number of flexible modes of the frozen model."""
+        ...
 
 
 def _state_matrices(params: BeamParameters, modes: BeamModes) -> tuple[FloatArray, FloatArray]:
@@ -67,12 +78,17 @@ def frequency_response(
     freqs = np.asarray(freqs_hz, dtype=float)
     if np.any(freqs <= 0):
         raise ValueError("frequencies must be > 0 Hz: the rigid body makes G infinite at 0 Hz")
-    modes = beam_modes(params, n_modes)
-    s = 2j * np.pi * freqs
+    return modal_response(beam_modes(params, n_modes), r_values, 2j * np.pi * freqs)
+
+
+def modal_response(modes: BeamModes, r_values: ArrayLike, s: ArrayLike) -> ComplexArray:
+    """G(s, r) = 1/(m s^2) + sum_i c_i(r) w_i^2 / (s^2 + 2 z_i w_i s + w_i^2) [m/N] of the
+    modes at the complex frequencies s (none 0), shape (len(r_values), len(s))."""
+    s = np.asarray(s, dtype=complex)
     w, z = modes.omega[:, None], modes.zeta[:, None]
     resonances = w**2 / (s**2 + 2.0 * z * w * s + w**2)
     compliances = modes.compliance(np.atleast_1d(np.asarray(r_values, dtype=float)))
-    return 1.0 / (params.mass * s**2) + compliances.T @ resonances
+    return 1.0 / (modes.params.mass * s**2) + compliances.T @ resonances
 
 
 def _default_freqs(params: BeamParameters, n_modes: int) -> FloatArray:

@@ -60,3 +60,7 @@ class BeamParameters:
     def with_(self, **changes: object) -> BeamParameters:
         """A copy with some values changed."""
         return replace(self, **changes)
+
+
+TABLE_I = BeamParameters()
+"""The paper's beam (Table I): the default of every block that models it."""

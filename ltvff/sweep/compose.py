@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from blocks import BuildError, Spec
-from ltvff.study import variants as declared_variants
+from ltvff.variants import variants as declared_variants
 
 from .plan import DEFAULT_METRIC, GridAxis, RandomAxis, SweepPlan, declared_sweep, make_plan
 

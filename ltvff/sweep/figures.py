@@ -21,7 +21,7 @@ from matplotlib.ticker import FormatStrFormatter, NullLocator
 
 from blocks import Spec
 from ltvff.figures import save
-from ltvff.study import block_params
+from ltvff.overrides import block_params
 
 if TYPE_CHECKING:
     from .job import SweepResult

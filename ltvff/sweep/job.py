@@ -4,7 +4,6 @@ attempt finished, run the rest on an executor, record each row as it arrives, ra
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import time
 from collections import Counter
@@ -19,20 +18,14 @@ from blocks import BuildError, LtvffError, Spec
 from blocks.system import versions
 from ltvff.metrics import METRIC_KEYS, METRIC_UNIT
 from ltvff.outputs import claim_folder, named, write_spec
-from ltvff.study import (
-    Variant,
-    check_study,
-    key_problem,
-    override_lines,
-    override_notes,
-    refusals_text,
-    refuse_untaken,
-    study_settings,
-)
+from ltvff.overrides import key_problem, override_lines, override_notes, refusals_text
+from ltvff.settings import study_settings
+from ltvff.study import check_study
+from ltvff.variants import Variant, refuse_untaken
 
 from .compose import sweep_plan
 from .executors import Executor, Processes
-from .keys import numeric_key, value_problem
+from .keys import loop_signature, numeric_key, value_problem
 from .plan import SWEEP_KEYS, PlannedRun, RandomAxis, SweepPlan
 from .progress import SweepProgress
 from .store import SweepStore, spec_digest
@@ -149,7 +142,7 @@ def _check_study(base: SweepBase, plan: SweepPlan) -> None:
 def fitted_plan(base: SweepBase, plan: SweepPlan) -> SweepPlan:
     """The plan fitted to the variants it runs and checked as far as it can be before a run,
     for `ltvff sweep` and `ltvff check` alike: the --set keys (the rule of
-    ltvff.study.variants, over the swept variants), the swept keys and values (check_plan),
+    ltvff.variants.variants, over the swept variants), the swept keys and values (check_plan),
     and each variant's study (_check_study)."""
     found = _swept(base, plan)
     refuse_untaken(base.spec.overrides, found)
@@ -163,17 +156,19 @@ def _bound(axis: RandomAxis, value: float) -> float | int:
 
 
 def _warm(base: SweepBase, plan: SweepPlan, runs: Sequence[PlannedRun]) -> None:
-    """Build here one run of each variant and each combination of structural values (block
-    types, integers, choices), so that every loop is compiled once, before the workers start
-    (local workers are forked from this process; Dask workers find it in the disk cache)."""
-    structural = {
-        variant: [k for k in plan.taken(variant) if not numeric_key(base.variant(variant).spec, k)]
+    """Build here one run of each variant and each combination of what decides its loop (the
+    values of structural keys, the shapes of numeric ones: loop_signature), so that every loop
+    is compiled once, before the workers start (local workers are forked from this process;
+    Dask workers find it in the disk cache)."""
+    numeric = {
+        variant: {k: numeric_key(base.variant(variant).spec, k) for k in plan.taken(variant)}
         for variant in plan.variants or (None,)
     }
     first: dict[tuple[Any, ...], PlannedRun] = {}
     for run in runs:
-        shape = tuple(json.dumps(run.values[key]) for key in structural[run.variant])
-        first.setdefault((run.variant, *shape), run)
+        taken = numeric[run.variant]
+        values = {key: value for key, value in run.values.items() if key in taken}
+        first.setdefault((run.variant, *loop_signature(values, taken)), run)
     for run in first.values():
         with contextlib.suppress(Exception):  # it fails again in its worker, with its row
             base.spec_for(run).build(base.mode)

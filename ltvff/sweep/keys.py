@@ -1,27 +1,50 @@
-"""What a swept spec key is (one settable at all: ltvff.study.key_problem): numeric (a new
-value reuses the compiled loop) or structural (it may need another loop), and which of its
-values its block refuses."""
+"""What a swept spec key is (one settable at all: ltvff.overrides.key_problem): numeric (a
+new value reuses the compiled loop, as long as its shape stays) or structural (it may need
+another loop), and which of its values its block refuses."""
 
 from __future__ import annotations
 
+import json
+from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
+
 from blocks import Diagram, LtvffError, Spec
-from ltvff.study import block_params
+from ltvff.overrides import block_params
 
 NUMERIC_SIM_KEYS = ("Ts", "t_end")
 
 
 def numeric_key(spec: Spec, key: str) -> bool:
-    """Whether new values of `key` (settable in `spec`) only change numbers: a `number`
-    parameter of a block, sim.Ts or sim.t_end, or a study setting. Anything else may change
-    the loop."""
+    """Whether new values of `key` (settable in `spec`) only change numbers: a parameter of a
+    block that its type declares not structural (Param.structural: a number, integer or bool
+    that sizes nothing), sim.Ts or sim.t_end, or a study setting. Anything else (a structural
+    parameter, a block's type or rate) may change the loop."""
     parts = key.split(".")
     if parts[0] == "study" or (parts[0] == "sim" and parts[-1] in NUMERIC_SIM_KEYS):
         return True
     _, declared = block_params(spec, key)
     param = (declared or {}).get(parts[-1])
-    return param is not None and param.kind == "number"
+    return param is not None and not param.structural
+
+
+def _shape(value: Any) -> tuple[int, ...] | str:
+    """The array shape of a number value (its text when it makes no array)."""
+    try:
+        return np.shape(value)
+    except ValueError:
+        return json.dumps(value)
+
+
+def loop_signature(values: Mapping[str, Any], numeric: Mapping[str, bool]) -> tuple[Any, ...]:
+    """What decides the compiled loop of a run among its swept `values`: each structural key's
+    value, and each numeric key's shape (a number of a new shape, such as a gain given as a
+    matrix, may need another loop; a new number of the same shape never does). `numeric`:
+    numeric_key of every key of `values`."""
+    return tuple(
+        _shape(value) if numeric[key] else json.dumps(value) for key, value in values.items()
+    )
 
 
 def value_problem(spec: Spec, key: str, value: Any) -> str | None:

@@ -17,7 +17,8 @@ from blocks import BuildError, LtvffError, Spec
 from blocks.spec import set_dotted
 from ltvff.jobs import measure
 from ltvff.metrics import METRIC_KEYS
-from ltvff.study import Variant, base_variant, study_settings, variants
+from ltvff.settings import study_settings
+from ltvff.variants import Variant, base_variant, variants
 
 from .plan import PlannedRun
 

@@ -17,29 +17,29 @@ from scipy.integrate import quad, solve_ivp
 from scipy.linalg import expm
 from scipy.optimize import brentq
 
-from controllers.feedforward import (
-    COMPLIANCE_INVERSE,
-    RESONANT,
-    RESONANT_PRINTED_K1,
-    LTVInverse,
-    acceleration_feedforward,
+from controllers.feasibility import (
     check_compliance_invertible,
     check_feasibility,
+    nominal_compliance,
+)
+from controllers.feedforward import (
+    acceleration_feedforward,
     compliance_coefficients,
     eval_compliance,
-    ltv_derivative,
-    ltv_feedforward_samples,
-    ltv_output,
-    make_ltv_inverse,
-    nominal_compliance,
-    phase_state,
     snap_feedforward,
 )
+from controllers.ltv import COMPLIANCE_INVERSE, RESONANT, RESONANT_PRINTED_K1, LTVInverse
 from controllers.poi import OMEGA, R0, compliance_in_time, poi_cosine, poi_cosine_array
 from controllers.poi import poi_position as default_poi
+from controllers.setpoint import phase_state
 from plants.compliance import compliance_model
 from plants.modes import beam_modes
 from plants.parameters import BeamParameters
+
+from .helpers import COSINE_LTV, make_ltv_inverse
+
+ltv_derivative, ltv_output = COSINE_LTV.derivative, COSINE_LTV.output
+ltv_feedforward_samples = COSINE_LTV.samples
 
 PARAMS = BeamParameters()
 MODEL = compliance_model(PARAMS)

@@ -17,23 +17,20 @@ from scipy.linalg import expm
 from scipy.optimize import brentq
 
 from blocks import BuildError, Diagram, Results, SimulationError, System
-from controllers.feedforward import (
-    COMPLIANCE_INVERSE,
-    RESONANT,
-    ltv_feedforward_samples,
-    make_ltv_inverse,
-)
-from controllers.feedforward_blocks import (
-    AccelerationFeedforward,
-    SnapLTIFeedforward,
+from controllers.feedforward_blocks import AccelerationFeedforward, SnapLTIFeedforward
+from controllers.ltv import COMPLIANCE_INVERSE, RESONANT
+from controllers.ltv_blocks import (
+    ComplianceInverseFeedforward,
+    ResonantFeedforward,
     SnapLTVFeedforward,
 )
-from controllers.ltv_blocks import ComplianceInverseFeedforward, ResonantFeedforward
 from controllers.poi_blocks import PoiCosine, PoiFunction
 from controllers.setpoint import plan_snap_profile
 from controllers.setpoint_blocks import Setpoint
 from plants.modes import beam_modes
 from plants.parameters import BeamParameters
+
+from .helpers import COSINE_LTV, make_ltv_inverse
 
 TS = 1e-4
 T_END = 0.1  # rest, the whole acceleration (0.01 to 0.05 s) and half of the scan
@@ -156,7 +153,7 @@ def test_ltv_blocks_run_the_inverse_of_the_math_module(
 ) -> None:
     """The block's u is ltv_feedforward_samples from rest at the advance, 4 RK4 substeps."""
     inverse = make_ltv_inverse(law, BEAM, PROFILE.phase_table, zeta_s=ZETA_S)
-    expected = ltv_feedforward_samples(inverse, advance, TS, run.t.size, 4)
+    expected = COSINE_LTV.samples(inverse, advance, TS, run.t.size, 4)
     np.testing.assert_allclose(run[f"{name}.u"], expected, rtol=1e-12, atol=1e-15)
 
 
@@ -353,6 +350,7 @@ def test_guard_stops_the_run_naming_the_force() -> None:
         (lambda: AccelerationFeedforward(advance=-1e-5), "advance"),
         (lambda: AccelerationFeedforward(mass=0.0), "mass"),
         (lambda: SnapLTIFeedforward(r_nominal=0.7), "r_nominal"),
+        (lambda: SnapLTIFeedforward(r_nominal=[0.1, 0.2]), "r_nominal"),
         (lambda: SnapLTVFeedforward(E=0.0), "E"),
         (lambda: ResonantFeedforward(omega_s=-1.0), "omega_s"),
         (lambda: ResonantFeedforward(k1_form="paper"), "k1_form"),
@@ -364,3 +362,14 @@ def test_invalid_parameters_name_the_parameter(make: object, key: str) -> None:
     with pytest.raises(BuildError) as error:
         make()  # type: ignore[operator]
     assert error.value.key == key
+
+
+def test_optional_numbers_left_out_are_derived() -> None:
+    """advance, mass and omega_s left out (or given empty) are derived from the rest."""
+    for block in (AccelerationFeedforward(), AccelerationFeedforward(advance=[], mass=[])):
+        assert block.advance is None and block.mass is None
+        assert block.advance_time(2e-4) == 1e-4
+        assert block.model_mass() == pytest.approx(M)
+    assert AccelerationFeedforward(advance=0.0, mass=2.0).model_mass() == 2.0
+    assert ResonantFeedforward().resonance() == (pytest.approx(OMEGA_1), ZETA_S)
+    assert ResonantFeedforward(omega_s=5e3).resonance() == (5e3, ZETA_S)

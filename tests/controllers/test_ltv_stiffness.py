@@ -19,18 +19,17 @@ import pytest
 from numpy.polynomial import Polynomial
 
 from blocks import BuildError, System
-from controllers.feedforward import (
+from controllers.ltv import (
     COMPLIANCE_INVERSE,
     RESONANT,
     RESONANT_PRINTED_K1,
     compliance_inverse_rhs,
-    inverse_eigenvalues,
     inverse_gains,
     resonant_rhs,
-    rk4_stability_radius,
 )
 from controllers.ltv_blocks import ResonantFeedforward
 from controllers.poi_blocks import PoiCosine, PoiFunction
+from controllers.stiffness import inverse_eigenvalues, rk4_stability_radius
 from ltvff.metrics import error_metrics
 from ltvff.study import load_scenario
 from plants.parameters import BeamParameters

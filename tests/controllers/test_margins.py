@@ -15,11 +15,13 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from controllers.margins import LoopMargins, loop_margins, unstable_positions
+from controllers.margins import LoopMargins, unstable_positions
 from controllers.pid import DiscreteStateSpace, loop_shaped_pid, transfer_function, tustin
 from plants.lti import modal_state_space
 from plants.modes import beam_modes
 from plants.parameters import BeamParameters
+
+from .helpers import loop_margins
 
 PARAMS = BeamParameters()
 TS = 1e-4

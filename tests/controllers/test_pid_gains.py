@@ -10,7 +10,7 @@ import pytest
 import scipy.signal
 
 from blocks import BuildError, Diagram, Results
-from controllers.feedback_block import PID
+from controllers.pid_blocks import PID
 
 TS = 1e-4
 KP, KI, KD, WD, WL, ZETA = 2e4, 3e5, 40.0, 2e3, 5e3, 0.7
@@ -95,5 +95,58 @@ def test_pi_controller_runs_the_trapezoidal_recursion(run: Results) -> None:
 def test_a_value_explicit_gains_would_not_use_is_refused(values: dict, key: str) -> None:
     """Every given value is used or refused with a BuildError naming it."""
     with pytest.raises(BuildError) as error:
+        PID(**values)
+    assert error.value.key == key
+
+
+def pid_loop(**gains: float) -> Diagram:
+    """A step error into an explicit PID, its force logged."""
+    d = Diagram()
+    d.add("e", "step", step_time=0.0)
+    d.add("fb", "pid", **gains)
+    d.connect("e.y", "fb.e")
+    d.log("fb.u")
+    return d
+
+
+def test_a_new_gain_of_the_same_order_runs_on_and_a_new_order_is_refused() -> None:
+    """A gain changed in a running simulation gives the response of a PID built with it (same
+    order: same arrays, same loop); giving a gain that was left out changes the order of C(s)
+    and is refused with 'rebuild' before anything changes."""
+    gains = {"kp": KP, "ki": KI}
+    sim = pid_loop(**gains).build(Ts=TS).simulator()
+    sim.advance(50)
+    sim.set_param("fb.ki", 2 * KI)
+    sim.advance(50)
+    rebuilt = pid_loop(kp=KP, ki=2 * KI).build(Ts=TS).simulator()
+    rebuilt.advance(50)
+    state = sim.state("fb")
+    with pytest.raises(BuildError, match="rebuild") as error:
+        sim.set_param("fb.lowpass", WL)
+    assert error.value.key == "fb.lowpass"
+    np.testing.assert_array_equal(sim.state("fb"), state)  # nothing changed
+    before = sim.results()["fb.u"]
+    # the second half integrates the error with 2 ki: its slope per sample doubles
+    slope_before = before[49] - before[48]
+    slope_after = before[99] - before[98]
+    assert slope_after == pytest.approx(2 * slope_before, rel=1e-9)
+    np.testing.assert_allclose(
+        rebuilt.results()["fb.u"][49] - rebuilt.results()["fb.u"][48], slope_after, rtol=1e-9
+    )
+    assert PID(kp=KP).n_states() == 0
+    assert PID(kp=KP, ki=KI).n_states() == 1
+    assert PID().n_states() == 4
+
+
+@pytest.mark.parametrize(
+    ("values", "key"),
+    [
+        ({"crossover_hz": 0.0}, "crossover_hz"),
+        ({"kp": KP, "lowpass": -1.0}, "lowpass"),
+        ({"prewarp_hz": -5.0}, "prewarp_hz"),
+    ],
+)
+def test_non_positive_corners_are_refused_by_name(values: dict[str, float], key: str) -> None:
+    with pytest.raises(BuildError, match=r"must be > 0") as error:
         PID(**values)
     assert error.value.key == key

@@ -62,7 +62,7 @@ def test_editing_a_kernel_invalidates_the_cache(tmp_path):
 
 def test_changing_a_numeric_parameter_does_not_recompile():
     a, b = closed_loop(3.0).build(Ts), closed_loop(4.0).build(Ts)
-    assert a.digest == b.digest and a._run_chunk is b._run_chunk
+    assert a.digest == b.digest and a.loop is b.loop
     assert not np.array_equal(a.run(samples=10)["plant.y"], b.run(samples=10)["plant.y"])
 
 
@@ -79,7 +79,7 @@ def test_a_second_process_loads_the_loop_from_disk(build: str) -> None:
     """After this process compiled the loop, a fresh interpreter finds it in numba's cache."""
     exec(build, {})
     script = build + textwrap.dedent("""
-        stats = system._run_chunk.stats
+        stats = system.loop.stats
         print(sum(stats.cache_hits.values()), sum(stats.cache_misses.values()))
     """)
     root = Path(__file__).resolve().parents[2]

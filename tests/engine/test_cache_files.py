@@ -12,8 +12,8 @@ import numba.core.caching
 import numpy as np
 import pytest
 
-from blocks import Diagram, LtvffError, codegen
-from blocks.codegen import CACHE_ENV, CacheWarning
+from blocks import Diagram, LtvffError, loop_cache
+from blocks.loop_cache import CACHE_ENV, CacheWarning
 from ltvff.cli import main
 
 Ts = 0.01
@@ -45,20 +45,20 @@ def ramp_times_three() -> Diagram:
 @pytest.fixture(autouse=True)
 def new_process(monkeypatch):
     """Each test sees the disk as a new process would: no loop loaded, no warning given yet."""
-    monkeypatch.setattr(codegen, "_LOADED", {})
-    monkeypatch.setattr(codegen, "_WARNED", set())
+    monkeypatch.setattr(loop_cache, "_LOADED", {})
+    monkeypatch.setattr(loop_cache, "_WARNED", set())
 
 
 def build_and_check():
     """Build the ramp times three, check what it computes, and return the system."""
-    codegen._LOADED.clear()
+    loop_cache._LOADED.clear()
     system = ramp_times_three().build(Ts)
     np.testing.assert_allclose(system.run(samples=5)["g.y"], 3.0 * np.arange(5) * Ts)
     return system
 
 
 def hits_and_misses(system) -> tuple[int, int]:
-    stats = system._run_chunk.stats
+    stats = system.loop.stats
     return sum(stats.cache_hits.values()), sum(stats.cache_misses.values())
 
 
@@ -76,7 +76,7 @@ def filled_cache(tmp_path_factory):
     folder = tmp_path_factory.mktemp("cache") / "ltvff"
     with pytest.MonkeyPatch.context() as patch:
         patch.setenv(CACHE_ENV, str(folder))
-        patch.setattr(codegen, "_LOADED", {})
+        patch.setattr(loop_cache, "_LOADED", {})
         build_and_check()
         yield folder, files_in(folder)
 
@@ -141,7 +141,7 @@ def no_space(*args, **kwargs):
 
 def test_a_full_disk_for_the_loop_source_runs_uncached(tmp_path, monkeypatch):
     monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache"))
-    monkeypatch.setattr(codegen, "write_text_atomic", no_space)
+    monkeypatch.setattr(loop_cache, "write_text_atomic", no_space)
     with pytest.warns(CacheWarning, match="No space left on device"):
         build_and_check()
     assert not list((tmp_path / "cache").glob("*.py"))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from blocks import BuildError, Diagram, Results
+from blocks import Block, BuildError, Diagram, Param, Results, kernel
 
 from .helpers import p_loop
 from .test_semantics import Ts, closed_loop
@@ -45,6 +45,62 @@ def test_set_param_rejects_structural_changes(loop_system):
         sim.set_param("ctrl.gian", 1.0)
     with pytest.raises(BuildError, match="no block 'nope'"):
         sim.set_param("nope.gain", 1.0)
+
+
+class Fan(Block):
+    """y = gain u on each of the `n` entries of its output: `n` sizes the port."""
+
+    type_name = "test_fan"
+    inputs = {"u": 1}
+    n = Param(2, "entries of y", kind="integer", minimum=1, structural=True)
+    gain = Param(1.0, "gain")
+
+    def output_widths(self) -> dict[str, int]:
+        return {"y": self.n}
+
+    @kernel
+    def output(t, p, x, u, y):
+        for i in range(y.y.shape[0]):
+            y.y[i] = p.gain[0] * u.u[0]
+
+
+@pytest.fixture(scope="module")
+def fan_system():
+    d = Diagram("fan")
+    d.add("src", "step")
+    d.add("fan", Fan(gain=3.0))
+    d.connect("src.y", "fan.u")
+    return d.build(Ts)
+
+
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [("fan.n", 2), ("fan.n", 3), ("fan.rate", 2), ("src.rate", 1)],
+)
+def test_set_param_refuses_structural_parameters_up_front(fan_system, name, value):
+    """A parameter declared structural, or the rate, is refused even with its current value:
+    the compiled loop holds what it sizes."""
+    sim = fan_system.simulator()
+    with pytest.raises(BuildError, match=r"is structural \(.*\): rebuild the diagram") as error:
+        sim.set_param(name, value)
+    assert error.value.key == name
+
+
+def test_set_param_refuses_non_numeric_parameters(loop_system):
+    """Text, choice, function and object parameters are structural unless declared otherwise."""
+    sim = loop_system.simulator()
+    with pytest.raises(BuildError, match="'signs' is structural") as error:
+        sim.set_param("err.signs", "+-")
+    assert error.value.key == "err.signs"
+
+
+def test_set_param_on_a_number_runs_on_without_recompiling(fan_system):
+    sim = fan_system.simulator()
+    sim.advance(2)
+    sim.set_param("fan.gain", 5.0)
+    sim.advance(2)
+    np.testing.assert_array_equal(sim.results()["fan.y"], [[3.0, 3.0]] * 2 + [[5.0, 5.0]] * 2)
+    assert len(fan_system.loop.signatures) == 1  # one compiled loop serves both gains
 
 
 def test_chunking_does_not_change_results(loop_system):

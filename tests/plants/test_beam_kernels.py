@@ -10,17 +10,18 @@ import scipy.linalg as sla
 
 from plants import beam_kernels as bk
 from plants import fd
-from plants.beam_block import bank_arrays
-from plants.fd_block import (
+from plants.beam_kernels import bank_arrays
+from plants.fd_blocks import (
     as_windows,
     hermite_rows,
     slope_rows,
     substitution_coefficients,
     window_matmul,
 )
-from plants.modal_block import compliance_coefficients
 from plants.modes import beam_modes
+from plants.modes_blocks import compliance_coefficients
 from plants.parameters import BeamParameters
+from plants.zoh import oscillator_zoh, rigid_zoh
 
 PARAMS = BeamParameters()
 TS = 1e-4
@@ -145,8 +146,8 @@ def test_cn_substeps_match_fd_cn_step() -> None:
 def test_bank_step_is_the_per_mode_zoh() -> None:
     """bank_step on bank_arrays advances [y_rb, y_rb', eta.., eta'..] by plants.fd's 2x2 blocks."""
     omega, zeta, gain = np.array([7e3, 4e4]), np.array([0.01, 0.3]), np.array([2.0, 1.5])
-    phi, gamma = fd.oscillator_zoh(omega, zeta, gain, TS)
-    rigid_phi, rigid_gamma = fd.rigid_zoh(PARAMS.mass, TS)
+    phi, gamma = oscillator_zoh(omega, zeta, gain, TS)
+    rigid_phi, rigid_gamma = rigid_zoh(PARAMS.mass, TS)
     arrays = bank_arrays(phi, gamma, rigid_phi, rigid_gamma)
     x = RNG.normal(size=6)
     modes = np.einsum("nij,nj->ni", phi, np.column_stack([x[2:4], x[4:]])) + gamma * 0.3

@@ -14,11 +14,12 @@ from scipy.integrate import solve_ivp
 from scipy.signal import cont2discrete, dlsim
 
 from blocks import BuildError, Diagram, Results, SimulationError, Simulator, System, parse_spec
-from blocks.schedule import flatten, output_calls
+from blocks.flatten import flatten
+from blocks.schedule import output_calls
 from plants import fd
-from plants.fd_block import FiniteDifferenceBeam
+from plants.fd_blocks import FiniteDifferenceBeam
 from plants.lti import modal_state_space
-from plants.modal_block import ModalBeam
+from plants.modes_blocks import ModalBeam
 from plants.parameters import BeamParameters
 
 PARAMS = BeamParameters()
@@ -277,7 +278,7 @@ def test_too_few_substeps_warn_at_build() -> None:
         (FiniteDifferenceBeam, {"n_intervals": 3}, "n_intervals", ">= 4"),
         (FiniteDifferenceBeam, {"substeps": 0}, "substeps", ">= 1"),
         (FiniteDifferenceBeam, {"integrator": "rk4"}, "integrator", "must be one of"),
-        (FiniteDifferenceBeam, {"max_frequency_error": 0.0}, "max_frequency_error", r"\(0, 1\)"),
+        (FiniteDifferenceBeam, {"max_frequency_error": 0.0}, "max_frequency_error", "> 0"),
         (
             FiniteDifferenceBeam,
             {"integrator": "implicit", "damping": "ratios"},

@@ -13,6 +13,8 @@ from scipy.optimize import brentq
 from plants import fd
 from plants.parameters import BeamParameters
 
+from .helpers import fd_static_deflection
+
 PARAMS = BeamParameters()
 TS = 1e-4
 
@@ -117,14 +119,14 @@ def test_static_deflection_converges_at_second_order() -> None:
     np.testing.assert_allclose(analytic_static(PARAMS, r_fine), polynomial, rtol=1e-12, atol=1e-20)
     errors = []
     for n in (30, 60, 120):
-        r, y = fd.fd_static_deflection(PARAMS, n)
+        r, y = fd_static_deflection(PARAMS, n)
         errors.append(np.abs(y - analytic_static(PARAMS, r)).max())
     assert errors[-1] < 1e-4 * np.abs(polynomial).max()
     np.testing.assert_allclose(observed_orders(errors), 2.0, atol=0.05)
 
 
 def test_static_deflection_is_the_full_modal_sum() -> None:
-    _, y = fd.fd_static_deflection(PARAMS, 40)
+    _, y = fd_static_deflection(PARAMS, 40)
     modes = fd.fd_modes(PARAMS, 40)
     modal_sum = modes.shapes @ (modes.input_gain / modes.omega**2)
     np.testing.assert_allclose(y, modal_sum, atol=1e-9 * np.abs(y).max())

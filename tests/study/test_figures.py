@@ -13,12 +13,13 @@ from matplotlib.figure import Figure
 from blocks import Results
 from ltvff import figures
 from ltvff.cli import EXIT_OK, main
-from ltvff.jobs import paper_study
-from ltvff.study import StudySettings, load_scenario, packaged_scenario, variants
+from ltvff.scenario import load_scenario, packaged_scenario
+from ltvff.settings import StudySettings, paper_study
 from ltvff.sweep.figures import axis_units, sweep_figure
 from ltvff.sweep.job import SweepResult
 from ltvff.sweep.plan import GridAxis, SweepPlan
-from plants.parameters import BeamParameters
+from ltvff.variants import variants
+from plants.modes_blocks import ModalBeam
 
 T = np.linspace(0.0, 0.3, 3001)
 SCAN = (0.1, 0.2)
@@ -69,7 +70,7 @@ def test_units_follow_the_size_of_the_error() -> None:
 
 def test_bode_says_input_output_and_marks_nyquist() -> None:
     Ts = 1e-4
-    figure = figures.plant_bode(BeamParameters(), 3, (0.0, 0.2), Ts, "plant")
+    figure = figures.plant_bode(ModalBeam(n_modes=3), (0.0, 0.2), Ts, "plant")
     magnitude, phase = figure.axes
     title = magnitude.get_title()
     assert "force u [N]" in title and "POI position y(r_p) [m]" in title

@@ -15,7 +15,7 @@ import pytest
 from blocks import Results
 from ltvff.cli import EXIT_BAD_INPUT, EXIT_OK, main
 from ltvff.metrics import METRIC_KEYS
-from ltvff.study import packaged_scenario
+from ltvff.scenario import packaged_scenario
 
 SHORT = ["--set", "blocks.setpoint.distance=0.01", "--set", "sim.t_end=0.15", "--no-rerun"]
 DEMO = [str(packaged_scenario("stage_demo.toml")), "--set", "sim.t_end=0.05", "--no-rerun"]

@@ -11,14 +11,10 @@ import pytest
 
 from blocks import BuildError
 from ltvff.jobs import compare_job
-from ltvff.study import (
-    check_run,
-    load_scenario,
-    override_lines,
-    override_notes,
-    packaged_scenario,
-    variants,
-)
+from ltvff.overrides import override_lines, override_notes
+from ltvff.scenario import load_scenario, packaged_scenario
+from ltvff.study import check_run
+from ltvff.variants import variants
 
 ROOT = Path(__file__).resolve().parents[2]
 ADVANCE0 = ROOT / "benchmarks" / "scenarios" / "paper_advance0.toml"

@@ -18,7 +18,9 @@ import rerun as rr
 from blocks import Diagram, LtvffError, Results, SimulationError, System
 from ltvff.jobs import _recording
 from ltvff.recording import BeamPoints, BeamView, RerunRecording
-from ltvff.study import load_scenario, study_settings
+from ltvff.scenario import load_scenario
+from ltvff.settings import study_settings
+from ltvff.study import resolve_study
 from tests.study.rrd import Recorded, read_rrd
 
 Ts = 1e-3
@@ -351,7 +353,7 @@ def paper(tmp_path_factory) -> tuple[Results, Recorded, Recorded]:
     spec = load_scenario()
     system = spec.build()
     path = tmp_path_factory.mktemp("paper") / "recording.rrd"
-    loggers = _recording(study_settings(spec), path, [])(system)
+    loggers = _recording(path, [])(resolve_study(study_settings(spec), system))
     results = system.run(t_end=spec.sim()["t_end"], loggers=loggers, progress=False)
     return results, read_rrd(path), read_rrd(path, blueprint=True)
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from ltvff.metrics import METRIC_KEYS
-from ltvff.study import load_scenario
+from ltvff.scenario import load_scenario
 from ltvff.sweep import Dask, InProcess, make_plan, parse_grid, run_sweep
 from tests.sweep.test_sweep import FAR, SHORT, killer_sweep, quiet
 

@@ -159,7 +159,7 @@ def test_bad_declared_sweeps_name_the_key(table: dict, key: str) -> None:
 
 
 def test_the_spec_sweep_with_the_callers_on_top() -> None:
-    from ltvff.study import load_scenario
+    from ltvff.scenario import load_scenario
     from ltvff.sweep import sweep_plan
 
     spec = load_scenario()

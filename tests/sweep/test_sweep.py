@@ -17,7 +17,8 @@ import pytest
 from blocks import BuildError, Results, Spec
 from ltvff.jobs import measure
 from ltvff.metrics import METRIC_KEYS
-from ltvff.study import SECTIONS, load_scenario, packaged_scenario, study_settings
+from ltvff.scenario import SECTIONS, load_scenario, packaged_scenario
+from ltvff.settings import study_settings
 from ltvff.sweep import (
     InProcess,
     Processes,
@@ -30,6 +31,7 @@ from ltvff.sweep import (
 )
 from ltvff.sweep.figures import sweep_figure
 from ltvff.sweep.job import columns, fitted_plan
+from ltvff.sweep.keys import numeric_key
 from ltvff.sweep.plan import PlannedRun
 from ltvff.sweep.worker import SweepBase
 
@@ -104,6 +106,56 @@ def test_each_structure_is_compiled_once_before_the_workers_start(base_spec, tmp
     result = run_sweep(base_spec, plan, tmp_path, Processes(2), report=quiet)
     assert result.counts() == {"ok": 4}
     assert all(row["loop_reused"] is True for row in result.rows)
+
+
+SHAPES = """
+connect = ["r.y -> err.u"]
+
+[sim]
+name = "shapes"
+Ts = 1e-3
+t_end = 0.2
+log = ["err.y", "c.y"]
+
+[study]
+error = "err.y"
+scan_interval = [0.05, 0.15]
+
+[blocks.r]
+type = "ramp"
+
+[blocks.err]
+type = "gain"
+
+[blocks.c]
+type = "constant"
+"""
+
+
+def test_a_number_of_a_new_shape_gets_its_own_loop_before_the_runs(tmp_path: Path) -> None:
+    """A constant's value is a number, not structural, yet a 2-vector makes its output wider:
+    each shape's loop is built before the runs, and no run fails."""
+    (tmp_path / "shapes.toml").write_text(SHAPES)
+    spec = load_scenario(tmp_path / "shapes.toml")
+    plan = make_plan([grid_axis("blocks.c.value", [1.0, [1.0, 2.0], 3.0], "grid")])
+    result = run_sweep(spec, plan, tmp_path / "out", InProcess(), report=quiet)
+    assert result.counts() == {"ok": 3}
+    assert all(row["loop_reused"] is True for row in result.rows)
+
+
+def test_structural_parameters_are_not_numeric_keys(base_spec) -> None:
+    """Param.structural decides, not the kind: the beam's sensors are numbers that size an
+    output, its E a number that sizes nothing."""
+    assert numeric_key(base_spec, "blocks.plant.E")
+    assert numeric_key(base_spec, "blocks.fb.crossover_hz")
+    assert numeric_key(base_spec, "sim.Ts") and numeric_key(base_spec, "study.T_w")
+    for key in (
+        "blocks.plant.sensors",
+        "blocks.plant.n_modes",
+        "blocks.ff.type",
+        "blocks.ff.k1_form",
+    ):
+        assert not numeric_key(base_spec, key), key
 
 
 def test_saved_results_are_the_runs_signals(base_spec, tmp_path: Path) -> None:
@@ -269,7 +321,7 @@ def test_tables_read_back_as_the_rows(base_spec, tmp_path: Path) -> None:
         assert text["blocks.ff.k1_form"] == row["blocks.ff.k1_form"]
         assert [float(text[k]) for k in METRIC_KEYS] == [row[k] for k in METRIC_KEYS]
     printed, corrected = (row["scan_max_abs_e"] for row in reversed(result.rows))
-    assert printed > 10 * corrected  # the misprinted k1 is much worse (issue 5's finding)
+    assert printed > 10 * corrected  # the misprinted k1 is much worse
 
 
 def test_figures_for_one_and_two_axes_and_random_draws(base_spec, tmp_path: Path) -> None:

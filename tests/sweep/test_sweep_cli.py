@@ -15,7 +15,7 @@ import pytest
 
 from ltvff.cli import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, main
 from ltvff.metrics import METRIC_KEYS
-from ltvff.study import packaged_scenario
+from ltvff.scenario import packaged_scenario
 from tests.sweep.test_sweep import SHORT
 
 SET = [arg for assignment in SHORT for arg in ("--set", assignment)]

@@ -10,10 +10,11 @@ import pytest
 import scipy.signal
 
 from blocks import Block, BuildError, Diagram, Param, Results, kernel
-from controllers.feedback_block import PID, LoopStabilityWarning
 from controllers.margins import unstable_positions
 from controllers.pid import PIDGains, loop_shaped_pid, tustin
+from controllers.pid_blocks import PID, LoopStabilityWarning
 from controllers.poi_blocks import PoiCosine
+from plants.lti import FrozenBeamPlant
 from plants.parameters import BeamParameters
 
 TS = 1e-4
@@ -66,16 +67,10 @@ def test_explicit_gains_replace_the_loop_shaping(run: Results) -> None:
     )
 
 
-class StandInBeam(Block):
-    """A beam plant as the stability check sees it: type modal_beam and the beam's parameters."""
+class UnknownPlant(Block):
+    """A plant the stability check knows nothing of: y = 0 whatever the force."""
 
-    type_name = "modal_beam"  # not registered: only its type name and parameters matter here
-    L = Param(BEAM.L)
-    A = Param(BEAM.A)
-    rho = Param(BEAM.rho)
-    E = Param(BEAM.E)
-    I = Param(BEAM.I)
-    c_d = Param(BEAM.c_d)
+    type_name = "modal_beam"  # a beam's type name does not make a block a FrozenBeamPlant
     n_modes = Param(5, kind="integer")
     inputs = {"force": 1, "r_p": 1}
     outputs = {"y": 1}
@@ -86,11 +81,18 @@ class StandInBeam(Block):
         y.y[0] = 0.0
 
 
-def loop(pid: PID) -> Diagram:
+class StandInBeam(UnknownPlant):
+    """A beam plant as the stability check sees it: a FrozenBeamPlant of Table I's beam."""
+
+    def frozen_model(self) -> tuple[BeamParameters, int]:
+        return BEAM, int(self.n_modes)
+
+
+def loop(pid: PID, plant: Block | None = None) -> Diagram:
     """e = -y, u = PID e into the beam, the POI moving over [0, 0.2] m."""
     d = Diagram("loop")
     d.add("poi", PoiCosine())
-    d.add("plant", StandInBeam())
+    d.add("plant", StandInBeam() if plant is None else plant)
     d.add("err", "gain", gain=-1.0)
     d.add("pid", pid)
     d.connect("plant.y", "err.u")
@@ -113,6 +115,16 @@ def test_unstable_loop_warns_naming_the_positions() -> None:
     shown = re.search(r"r_p = ([-0-9., e]+) m", str(caught[0].message))
     assert shown is not None
     assert [float(r) for r in shown.group(1).split(",")] == pytest.approx(positions, abs=1e-4)
+
+
+def test_only_frozen_beam_plants_are_checked() -> None:
+    """The check finds its plants by the FrozenBeamPlant protocol: a block that does not
+    implement it is not checked, whatever its type name."""
+    assert isinstance(StandInBeam(), FrozenBeamPlant)
+    assert not isinstance(UnknownPlant(), FrozenBeamPlant)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", LoopStabilityWarning)
+        loop(PID(crossover_hz=200.0), UnknownPlant()).build(Ts=TS, t_end=0.1)
 
 
 def test_default_loop_builds_without_warning() -> None:

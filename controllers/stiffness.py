@@ -1,0 +1,140 @@
+"""RK4 stability of the LTV inverses: how many RK4 steps per sample their ODE needs, and where
+along a trajectory it needs the most (stiffest_point).
+
+Both inverses (controllers.ltv) are x' = A(t) x + B(t) y_d'' with x = [x0, x0'] and
+A = [[0, 1], [k2, k1]] (controllers.ltv.inverse_gains): linear in x, so A(t) is the
+Jacobian, and its eigenvalues (trace k1, determinant -k2) are lambda = k1/2 +- sqrt(k1^2/4 + k2).
+One RK4 step of size h multiplies a mode of y' = lambda y by R(h lambda); the integration is
+stable where |R| <= 1. Near D = 0 (or C = 0 for eq. 6) |lambda| grows like 1/D: the step must
+shrink with it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from functools import cache
+from typing import NamedTuple
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from controllers.search import checked_times, refined_minimum
+
+FloatArray = NDArray[np.float64]
+
+RK4_MARGIN = 1.25
+"""RK4 must be stable at RK4_MARGIN h lambda, i.e. h lambda at most 80% of the way to the edge of
+its stability region. There |R| is 0.44 on the negative real axis (a stiff mode, which the exact
+solution removes at once, still loses more than half per step; at the edge it would not decay),
+0.57 on the imaginary axis and at most 0.63 between them; the margin also covers the change of
+A(t) within a step, which the frozen eigenvalues leave out."""
+
+_RK4_REACH = (2.0, 3.0)  # |R(z)| <= 1 at |z| = 2, > 1 at |z| = 3 on every ray of Re z <= 0
+_BISECTIONS = 44  # halvings of that bracket: to 6e-14
+_REACH_ANGLES = 4097  # tabulated reach over angles [pi/2, pi]: interpolated to 2e-7
+
+
+@numba.njit(cache=True, error_model="numpy")
+def rk4_amplification(z: complex | NDArray[np.complex128]) -> complex | NDArray[np.complex128]:
+    """R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24 (complex, or an array of them): the factor one
+    classical RK4 step of y' = lambda y applies, z = h lambda."""
+    return 1.0 + z * (1.0 + z / 2.0 * (1.0 + z / 3.0 * (1.0 + z / 4.0)))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _rk4_reach(units: NDArray[np.complex128]) -> FloatArray:
+    """How far RK4's stability region reaches along the ray of each unit direction: bisection."""
+    reach = np.empty(units.size)
+    for i in range(units.size):
+        low, high = _RK4_REACH
+        for _ in range(_BISECTIONS):
+            middle = (low + high) / 2.0
+            R = rk4_amplification(middle * units[i])
+            if R.real * R.real + R.imag * R.imag <= 1.0:
+                low = middle
+            else:
+                high = middle
+        reach[i] = low
+    return reach
+
+
+def rk4_stability_radius(direction: ArrayLike) -> FloatArray:
+    """How far RK4's stability region reaches along the ray of each direction (Re <= 0, != 0).
+
+    In the closed left half-plane the region meets every ray from 0 in one segment, of length
+    2.62 to 2.96 (2 sqrt 2 on the imaginary axis); its end is found by bisection on |R| = 1.
+    """
+    directions = np.asarray(direction, dtype=np.complex128)
+    units = np.ascontiguousarray((directions / np.abs(directions)).ravel())
+    return _rk4_reach(units).reshape(directions.shape)
+
+
+@cache
+def _reach_table() -> tuple[FloatArray, FloatArray]:
+    """RK4's reach at _REACH_ANGLES angles from pi/2 to pi (the region is symmetric in Re)."""
+    angles = np.linspace(np.pi / 2.0, np.pi, _REACH_ANGLES)
+    return angles, _rk4_reach(np.exp(1j * angles))
+
+
+def tabulated_stability_radius(direction: ArrayLike) -> FloatArray:
+    """rk4_stability_radius interpolated in a table of it: for scanning long trajectories."""
+    angles, reach = _reach_table()
+    return np.interp(np.abs(np.angle(np.asarray(direction, dtype=np.complex128))), angles, reach)
+
+
+def inverse_eigenvalues(k1: ArrayLike, k2: ArrayLike) -> NDArray[np.complex128]:
+    """Eigenvalues k1/2 +- sqrt(k1^2/4 + k2) of A = [[0, 1], [k2, k1]], stacked: shape (2, ...)."""
+    half = np.asarray(k1, dtype=np.float64) / 2.0
+    root = np.sqrt(half * half + np.asarray(k2, dtype=np.float64) + 0j)
+    return np.stack([half + root, half - root])
+
+
+def rk4_steps_needed(
+    eigenvalues: ArrayLike,
+    Ts: float,
+    radius: Callable[[ArrayLike], FloatArray] = rk4_stability_radius,
+) -> FloatArray:
+    """RK4 steps per Ts (unrounded) each eigenvalue needs: RK4_MARGIN (Ts / steps) lambda stable.
+
+    A positive real part is dropped first: the inverse itself grows there (no step makes |R| <= 1
+    then, and none need: RK4 follows growth no faster than it is), while its oscillation, the
+    imaginary part, must stay inside the region.
+    """
+    lam = np.asarray(eigenvalues, dtype=np.complex128)
+    kept = np.minimum(lam.real, 0.0) + 1j * lam.imag
+    size = np.abs(kept)
+    reach = radius(np.where(size > 0.0, kept, -1.0))  # 0 needs no step at all
+    return RK4_MARGIN * Ts * size / reach
+
+
+class Stiffness(NamedTuple):
+    """Where an LTV inverse needs the most RK4 steps per sample along its trajectory."""
+
+    time: float  # [s]
+    eigenvalue: complex  # of A(time) [rad/s]: the one that needs them
+    steps: float  # RK4 steps per sample it needs (unrounded)
+
+    def substeps(self) -> int:
+        """The fewest whole RK4 steps per sample that are enough: at least 1."""
+        return max(1, math.ceil(self.steps))
+
+
+def stiffest_point(
+    eigenvalues_at: Callable[[FloatArray], NDArray[np.complex128]], Ts: float, times: ArrayLike
+) -> Stiffness:
+    """The Stiffness of an inverse whose A(t) has eigenvalues_at(t) (shape (2, ...)), over a time
+    grid, its worst sample refined between its neighbours (where D or C comes closest to 0); the
+    grid is scanned with the tabulated radius, the worst point's steps are exact."""
+
+    def steps(t: FloatArray) -> FloatArray:
+        """Minus the steps per sample needed at the times t: minimised by refined_minimum."""
+        needed = rk4_steps_needed(eigenvalues_at(t), Ts, tabulated_stability_radius)
+        return -needed.max(axis=0)
+
+    t_worst, _ = refined_minimum(steps, checked_times(times))
+    lam = eigenvalues_at(np.array([t_worst]))[:, 0]
+    needed = rk4_steps_needed(lam, Ts)
+    worst = int(np.argmax(needed))
+    return Stiffness(t_worst, complex(lam[worst]), float(needed[worst]))

@@ -1,0 +1,11 @@
+"""The commands of `ltvff`, one module each: NAME, HELP, add_arguments(subparser), run(args).
+
+A new command is a module here with those four names, listed in COMMANDS (the order of
+`ltvff -h`); ltvff.cli assembles them.
+"""
+
+from . import blocks, check, compare, run, sweep
+
+COMMANDS = (run, compare, sweep, check, blocks)
+
+__all__ = ["COMMANDS"]
