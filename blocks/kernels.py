@@ -68,3 +68,32 @@ def nonfinite(values: np.ndarray, n: int) -> bool:
         j += 1
     total = (s0 + s1) + (s2 + s3)
     return total != total
+
+
+@numba.njit(inline="always")
+def state_space_output(
+    C: np.ndarray, D: np.ndarray, x: np.ndarray, u: np.ndarray, y: np.ndarray
+) -> None:
+    """y = D u + C x, in place: the output of a discrete state space (input term first)."""
+    for i in range(C.shape[0]):
+        acc = 0.0
+        for j in range(D.shape[1]):
+            acc += D[i, j] * u[j]
+        for j in range(C.shape[1]):
+            acc += C[i, j] * x[j]
+        y[i] = acc
+
+
+@numba.njit(inline="always")
+def state_space_update(
+    A: np.ndarray, B: np.ndarray, x: np.ndarray, u: np.ndarray, work: np.ndarray
+) -> None:
+    """x = B u + A x, in place; `work` is scratch of the state's length."""
+    for i in range(A.shape[0]):
+        acc = 0.0
+        for j in range(B.shape[1]):
+            acc += B[i, j] * u[j]
+        for j in range(A.shape[1]):
+            acc += A[i, j] * x[j]
+        work[i] = acc
+    assign(x, work)

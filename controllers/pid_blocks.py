@@ -13,11 +13,11 @@ import warnings
 import numpy as np
 
 from blocks import Block, BuildError, Param, Wiring, kernel, register
+from blocks.kernels import state_space_output, state_space_update
 from blocks.memory import FLOAT_BYTES, require
 from controllers.margins import unstable_positions
 from controllers.pid import DiscreteStateSpace, PIDGains, loop_shaped_pid, transfer_function, tustin
 from controllers.poi_blocks import PoiSource
-from controllers.state_space_kernels import state_space_output, state_space_update
 from plants.lti import FrozenBeamPlant
 from plants.parameters import TABLE_I
 

@@ -1,4 +1,4 @@
-"""Frozen-POI LTI models of the modal beam: state space, frequency response, Bode plot, and
+"""Frozen-POI LTI models of the modal beam: state space, frequency response, and
 the protocol of the plant blocks that give theirs (FrozenBeamPlant)."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from plants.modes import BeamModes, beam_modes
 from plants.parameters import BeamParameters
 
 if TYPE_CHECKING:
-    from matplotlib.axes import Axes
+    pass
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
@@ -89,37 +89,3 @@ def modal_response(modes: BeamModes, r_values: ArrayLike, s: ArrayLike) -> Compl
     resonances = w**2 / (s**2 + 2.0 * z * w * s + w**2)
     compliances = modes.compliance(np.atleast_1d(np.asarray(r_values, dtype=float)))
     return 1.0 / (modes.params.mass * s**2) + compliances.T @ resonances
-
-
-def _default_freqs(params: BeamParameters, n_modes: int) -> FloatArray:
-    """A log grid from 10 Hz to twice the highest modelled resonance (or 10 kHz)."""
-    top = max(1e4, 2.0 * beam_modes(params, n_modes).omega.max(initial=0.0) / (2.0 * np.pi))
-    return np.logspace(1.0, np.log10(top), 2000)
-
-
-def plot_bode(
-    params: BeamParameters,
-    n_modes: int,
-    r_values: ArrayLike,
-    freqs_hz: ArrayLike | None = None,
-    ax: Sequence[Axes] | None = None,
-) -> tuple[Axes, Axes]:
-    """Bode plot (magnitude dB, phase deg) of u -> y(r_p) for each frozen r_p; returns the axes."""
-    import matplotlib.pyplot as plt
-
-    freqs = _default_freqs(params, n_modes) if freqs_hz is None else np.asarray(freqs_hz, float)
-    if ax is None:
-        _, ax = plt.subplots(2, 1, sharex=True)
-    mag_ax, phase_ax = ax
-    r_list = np.atleast_1d(np.asarray(r_values, dtype=float))
-    response = frequency_response(params, n_modes, r_list, freqs)
-    for r_p, g in zip(r_list, response, strict=True):
-        label = f"r_p = {r_p:g} m"
-        mag_ax.semilogx(freqs, 20.0 * np.log10(np.abs(g)), label=label)
-        # Unwrapped relative to the rigid body's -180 deg, so the low-frequency phase reads -180.
-        phase_ax.semilogx(freqs, np.degrees(np.unwrap(np.angle(-g))) - 180.0, label=label)
-    mag_ax.set_ylabel("|G| [dB re 1 m/N]")
-    phase_ax.set_ylabel("phase [deg]")
-    phase_ax.set_xlabel("frequency [Hz]")
-    mag_ax.legend(title=f"{n_modes} modes")
-    return mag_ax, phase_ax

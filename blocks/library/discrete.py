@@ -9,7 +9,7 @@ import numpy as np
 
 from ..block import Block, kernel
 from ..errors import BuildError
-from ..kernels import assign
+from ..kernels import state_space_output, state_space_update
 from ..params import Param
 from ..registry import register
 from ._base import Elementwise
@@ -156,26 +156,11 @@ class StateSpaceKernels(Block):
 
     @kernel
     def output(t, p, x, u, y):
-        C, D = p.C, p.D
-        for i in range(C.shape[0]):
-            acc = 0.0
-            for j in range(C.shape[1]):
-                acc += C[i, j] * x[j]
-            for j in range(D.shape[1]):
-                acc += D[i, j] * u.u[j]
-            y.y[i] = acc
+        state_space_output(p.C, p.D, x, u.u, y.y)
 
     @kernel
     def update(t, p, x, u):
-        A, B, work = p.A, p.B, p.work
-        for i in range(A.shape[0]):
-            acc = 0.0
-            for j in range(A.shape[1]):
-                acc += A[i, j] * x[j]
-            for j in range(B.shape[1]):
-                acc += B[i, j] * u.u[j]
-            work[i] = acc
-        assign(x, work)
+        state_space_update(p.A, p.B, x, u.u, p.work)
 
 
 def as_matrices(

@@ -8,13 +8,12 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 from scipy.signal import StateSpace
 
 from plants.compliance import static_compliance
-from plants.lti import frequency_response, modal_state_space, plot_bode, to_control
+from plants.lti import frequency_response, modal_state_space, to_control
 from plants.modes import beam_modes
 from plants.parameters import BeamParameters
 
@@ -105,34 +104,3 @@ def test_to_control_keeps_the_matrices() -> None:
     converted = to_control(ss)
     for name in "ABCD":
         np.testing.assert_array_equal(getattr(converted, name), getattr(ss, name))
-
-
-def test_plot_bode_draws_labelled_magnitude_and_phase() -> None:
-    """One magnitude (dB) and phase (deg) line per r_p on log-Hz axes, labelled with units."""
-    r_values = [0.0, 0.2]
-    mag_ax, phase_ax = plot_bode(PARAMS, N_MODES, r_values, FREQS_HZ)
-    try:
-        assert mag_ax.get_xscale() == phase_ax.get_xscale() == "log"
-        assert "dB" in mag_ax.get_ylabel()
-        assert "deg" in phase_ax.get_ylabel()
-        assert "Hz" in phase_ax.get_xlabel()
-        labels = [t.get_text() for t in mag_ax.get_legend().get_texts()]
-        assert labels == ["r_p = 0 m", "r_p = 0.2 m"]
-        response = frequency_response(PARAMS, N_MODES, r_values, FREQS_HZ)
-        for line, g in zip(mag_ax.get_lines(), response, strict=True):
-            np.testing.assert_allclose(line.get_ydata(), 20 * np.log10(np.abs(g)))
-        assert phase_ax.get_lines()[0].get_ydata()[0] == pytest.approx(-180.0, abs=1.0)
-    finally:
-        plt.close(mag_ax.figure)
-
-
-def test_plot_bode_on_given_axes_with_default_frequencies() -> None:
-    """Given axes are drawn on; the default grid spans past the highest modelled resonance."""
-    fig, axes = plt.subplots(2, 1)
-    try:
-        mag_ax, _ = plot_bode(PARAMS, 3, 0.1, ax=axes)
-        assert mag_ax is axes[0]
-        freqs = mag_ax.get_lines()[0].get_xdata()
-        assert freqs.max() > beam_modes(PARAMS, 3).omega[-1] / (2 * np.pi)
-    finally:
-        plt.close(fig)
