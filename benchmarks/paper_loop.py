@@ -1,9 +1,9 @@
 """The paper scenario's closed loop fused by hand: the baseline of the full-loop benchmark.
 
-The same arithmetic as the engine's diagram (setpoint, POI, 5-mode beam with its sensor and
-display outputs, PID, resonant LTV feedforward with RK4 substeps), with the same arrays,
-taken from the built system's blocks, and the same numba functions the kernels call; only
-the block structure is gone (the LTV inverse's constants are packed once, not per call).
+The same arithmetic as the engine's diagram (setpoint, POI, 5-mode beam, PID, resonant LTV
+feedforward with RK4 substeps), with the same arrays, taken from the built system's blocks, and
+the same numba functions the kernels call; only the block structure is gone. As in the engine,
+the beam's outputs that nothing reads (sensors, display points) are not computed.
 """
 
 from __future__ import annotations
@@ -14,51 +14,55 @@ import numba
 import numpy as np
 
 from blocks import System, load_spec
-from controllers.ltv import LTVInverse, ltv_functions
+from controllers.ltv import LTVInverse, law_of, ltv_functions, output_at, stage_of
 from controllers.poi import poi_cosine_at
-from controllers.setpoint import phase_state
+from controllers.setpoint import phase_row, phase_state_in
 from ltvff.study import SECTIONS, packaged_scenario
-from plants.beam_kernels import bank_step, modal_compliance_dot, on_beam, rows_dot
+from plants.beam_kernels import bank_step, modal_compliance_dot, on_beam
 
 PAPER = Path(packaged_scenario())
 LOGGED = ("err.y", "ff.u", "fb.u")
 RESONANT = ltv_functions(poi_cosine_at)
+# Called by name, not as RESONANT.x: numba inlines a global function, not a tuple's field.
+signals_from, step_from = RESONANT.signals_from, RESONANT.step_from
 
 
-def paper_system(t_end: float | None = None) -> System:
-    """The shipped paper scenario built, logging the error and the two forces."""
-    overrides = ['sim.log=["err.y", "ff.u", "fb.u"]']
+def paper_system(t_end: float | None = None, overrides: tuple[str, ...] = ()) -> System:
+    """The shipped paper scenario built, logging the error and the two forces (`overrides`:
+    further `--set` lines, applied after that)."""
+    lines = ['sim.log=["err.y", "ff.u", "fb.u"]']
     if t_end is not None:
-        overrides.append(f"sim.t_end={t_end}")
-    return load_spec(PAPER, extra_sections=SECTIONS).with_overrides(overrides).build()
+        lines.append(f"sim.t_end={t_end}")
+    return load_spec(PAPER, extra_sections=SECTIONS).with_overrides([*lines, *overrides]).build()
 
 
 @numba.njit(error_model="numpy")
 def fused_loop(n, Ts, sp, poi, plant, fb, ff, inv, logs):
     """n samples of the paper loop; logs[:, 0..2] = err, u_ff, u_fb."""
     times, states, snaps = sp
-    beta, hyperbolic, trigonometric, length, rigid_phi, rigid_gamma, phi, gamma, rows = plant
-    sensor_rows, display_rows = rows
-    sensors, shape = np.zeros(sensor_rows.shape[0]), np.zeros(display_rows.shape[0])
+    beta, hyperbolic, trigonometric, one, length, rigid_phi, rigid_gamma, phi, gamma = plant
     A, B, C, D, work = fb
     advance, substeps, dt = ff
+    law = law_of(inv)
     x_plant = np.zeros(2 + 2 * beta.shape[0])
     x_fb = np.zeros(A.shape[0])
     x_ff = np.zeros(2)
+    setpoint_row, feedforward_row = 0, 0
     for k in range(n):
         t = k * Ts
-        position = phase_state(t, times, states, snaps)[0]
+        setpoint_row = phase_row(t, times, setpoint_row)
+        position = phase_state_in(t, times, states, snaps, setpoint_row)[0]
         r = on_beam(poi_cosine_at(t, poi)[0], length)
         y = x_plant[0] + modal_compliance_dot(
-            r, length, beta, hyperbolic, trigonometric, x_plant, 2
+            r, length, beta, hyperbolic, trigonometric, one, x_plant, 2
         )
-        rows_dot(sensor_rows, x_plant, 2, x_plant[0], sensors)  # the plant's other outputs
-        rows_dot(display_rows, x_plant, 2, 0.0, shape)
         e = position - y
         u_fb = D[0, 0] * e
         for j in range(C.shape[1]):
             u_fb += C[0, j] * x_fb[j]
-        u_ff = RESONANT.output(inv, t + advance, x_ff)
+        signal, feedforward_row = signals_from(inv, t + advance, feedforward_row)
+        stage = stage_of(law, signal)
+        u_ff = output_at(law, stage, x_ff[0], x_ff[1])
         logs[k, 0], logs[k, 1], logs[k, 2] = e, u_ff, u_fb
         for i in range(A.shape[0]):
             acc = B[i, 0] * e
@@ -67,7 +71,7 @@ def fused_loop(n, Ts, sp, poi, plant, fb, ff, inv, logs):
             work[i] = acc
         for i in range(A.shape[0]):
             x_fb[i] = work[i]
-        RESONANT.rk4_step(inv, x_ff, t + advance, dt, substeps)
+        feedforward_row = step_from(inv, stage, x_ff, t + advance, dt, substeps, feedforward_row)
         bank_step(x_plant, rigid_phi, rigid_gamma, phi, gamma, u_ff + u_fb)
 
 
@@ -92,12 +96,12 @@ def fused_arguments(system: System) -> tuple:
         pl["beta"],
         pl["hyperbolic"],
         pl["trigonometric"],
+        int(pl["one_exponential"][0]),
         float(pl["length"][0]),
         pl["rigid_phi"],
         pl["rigid_gamma"],
         pl["phi"],
         pl["gamma"],
-        (pl["sensor_rows"], pl["display_rows"]),
     )
     return (
         system.Ts,

@@ -1,25 +1,49 @@
-"""The full paper loop per sample: the engine against the same loop fused by hand."""
+"""The full paper loop per sample: the engine against the same loop fused by hand with the
+kernels' helpers (benchmarks.paper_loop) and against the loop written for the benchmark alone
+(benchmarks.independent_loop), at the default 4 RK4 substeps and at 1; and the rows of the
+loop's speed table (issue 12): the spec as shipped, and 1 substep with 2 display points."""
 
 from __future__ import annotations
 
 import json
+import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import pytest
 
-from benchmarks.paper_loop import LOGGED, fused_arguments, paper_system, run_fused
-from blocks import System
+from benchmarks.independent_loop import constants, run_independent
+from benchmarks.paper_loop import LOGGED, PAPER, fused_arguments, paper_system, run_fused
+from blocks import System, load_spec
 from ltvff.metrics import write_json
+from ltvff.study import SECTIONS
 
 SAMPLES = 3400  # the paper's 0.34 s at 0.1 ms
-ROUNDS = 20
+ROUNDS = 40
 RESULTS = "benchmarks/results/paper_speed.json"
+SUBSTEPS = (4, 1)  # the feedforward's RK4 steps per sample: the default, and one
+FAST = ("blocks.ff.substeps=1", "blocks.plant.display_points=2", f"sim.log={list(LOGGED)}")
+# How close the independent loop comes, relative to each signal's peak: err = y_d - y is the
+# difference of two 3 cm positions, rounded to 3.5e-18 m (8e-9 of its 0.42 nm peak), and u_fb
+# is the PID of it; u_ff depends on neither.
+AGREEMENT = {"err.y": 1e-7, "ff.u": 1e-9, "fb.u": 1e-7}
+TABLE = {  # the loop's rows of the issue's speed table: the spec's overrides
+    "spec_as_shipped": (),  # 4 substeps, 21 display points, the spec's 9 logged signals
+    "one_substep_2_points_3_signals": FAST,
+    "the_same_with_ff_none": (*FAST[1:], 'blocks.ff.type="ff_none"'),
+}
 
 
 @pytest.fixture(scope="module")
-def system() -> System:
-    return paper_system()
+def systems() -> dict[int, System]:
+    """The paper loop logging err, u_ff and u_fb, by RK4 substeps of the feedforward."""
+    return {n: paper_system(overrides=(f"blocks.ff.substeps={n}",)) for n in SUBSTEPS}
+
+
+@pytest.fixture(scope="module")
+def system(systems: dict[int, System]) -> System:
+    return systems[4]
 
 
 def test_hand_loop_computes_what_the_engine_computes(system: System) -> None:
@@ -28,6 +52,21 @@ def test_hand_loop_computes_what_the_engine_computes(system: System) -> None:
     for column, name in enumerate(LOGGED):
         scale = np.max(np.abs(engine[name]))
         np.testing.assert_allclose(fused[:, column], engine[name], rtol=0, atol=1e-12 * scale)
+
+
+@pytest.mark.parametrize("substeps", SUBSTEPS)
+def test_independent_loop_computes_what_the_engine_computes(
+    systems: dict[int, System], substeps: int
+) -> None:
+    """Physics from scipy and plain arithmetic: the engine's numbers, to rounding."""
+    system = systems[substeps]
+    engine = system.run(samples=SAMPLES, progress=False)
+    independent = run_independent(constants(system), SAMPLES)
+    for column, name in enumerate(LOGGED):
+        atol = AGREEMENT[name] * np.max(np.abs(engine[name]))
+        np.testing.assert_allclose(
+            independent[:, column], engine[name], rtol=0, atol=atol, err_msg=name
+        )
 
 
 def test_engine_paper_loop(benchmark: Any, system: System) -> None:
@@ -42,37 +81,70 @@ def test_handwritten_paper_loop(benchmark: Any, system: System) -> None:
     benchmark.pedantic(lambda: run_fused(arguments, SAMPLES), rounds=ROUNDS)
 
 
+def test_independent_paper_loop(benchmark: Any, system: System) -> None:
+    benchmark.group = "paper loop, 3400 samples"
+    loop_constants = constants(system)
+    run_independent(loop_constants, 10)
+    benchmark.pedantic(lambda: run_independent(loop_constants, SAMPLES), rounds=ROUNDS)
+
+
+def _engine(system: System) -> Callable[[], float]:
+    """A run of the engine's loop alone [s]: run_s, as metrics.json reports it."""
+    return lambda: system.run(samples=SAMPLES, progress=False).metadata["timing"]["run_s"]
+
+
+def _timed(run: Callable[[], Any]) -> Callable[[], float]:
+    """A timed call of `run` [s]."""
+
+    def timed() -> float:
+        started = time.perf_counter()
+        run()
+        return time.perf_counter() - started
+
+    return timed
+
+
+def _fastest(runs: dict[str, Callable[[], float]]) -> dict[str, float]:
+    """ns per sample of each run, the fastest of ROUNDS, the runs taking turns (so that a busy
+    moment of the machine slows all of them)."""
+    best = dict.fromkeys(runs, np.inf)
+    for _ in range(ROUNDS):
+        for name, run in runs.items():
+            best[name] = min(best[name], run())
+    return {name: seconds / SAMPLES * 1e9 for name, seconds in best.items()}
+
+
 def test_report_paper_loop_ratio(
-    request: pytest.FixtureRequest, system: System, capsys: pytest.CaptureFixture[str]
+    request: pytest.FixtureRequest,
+    systems: dict[int, System],
+    capsys: pytest.CaptureFixture[str],
 ) -> None:
-    """Per-sample times of both loops (fastest of repeated runs) and their ratio, into results/."""
-    import time
-
-    def fastest(run: Any) -> float:
-        times = []
-        for _ in range(ROUNDS):
-            started = time.perf_counter()
-            run()
-            times.append(time.perf_counter() - started)
-        return min(times) / SAMPLES * 1e9
-
-    arguments = fused_arguments(system)
-    run_fused(arguments, 10)
-    hand = fastest(lambda: run_fused(arguments, SAMPLES))
-    engine = (
-        min(
-            system.run(samples=SAMPLES, progress=False).metadata["timing"]["run_s"]
-            for _ in range(ROUNDS)
-        )
-        / SAMPLES
-        * 1e9
-    )  # the loop alone, as metrics.json's run_s
-    numbers = {
-        "engine_ns_per_sample": engine,
-        "handwritten_ns_per_sample": hand,
-        "ratio": engine / hand,
-        "samples": SAMPLES,
+    """Per-sample times of the engine and of both baselines by substeps, their ratios, and
+    the table's rows, into results/."""
+    runs: dict[str, Callable[[], float]] = {}
+    for n, system in systems.items():
+        arguments, loop_constants = fused_arguments(system), constants(system)
+        run_fused(arguments, 10)
+        run_independent(loop_constants, 10)
+        runs[f"engine_{n}"] = _engine(system)
+        runs[f"handwritten_{n}"] = _timed(lambda a=arguments: run_fused(a, SAMPLES))
+        runs[f"independent_{n}"] = _timed(lambda c=loop_constants: run_independent(c, SAMPLES))
+    for row, overrides in TABLE.items():
+        spec = load_spec(PAPER, extra_sections=SECTIONS).with_overrides(list(overrides))
+        runs[row] = _engine(spec.build())
+    ns = _fastest(runs)
+    numbers: dict[str, Any] = {
+        f"{n}_substeps": {
+            "engine_ns_per_sample": ns[f"engine_{n}"],
+            "handwritten_ns_per_sample": ns[f"handwritten_{n}"],
+            "independent_ns_per_sample": ns[f"independent_{n}"],
+            "engine_over_handwritten": ns[f"engine_{n}"] / ns[f"handwritten_{n}"],
+            "engine_over_independent": ns[f"engine_{n}"] / ns[f"independent_{n}"],
+        }
+        for n in SUBSTEPS
     }
+    numbers["table_ns_per_sample"] = {row: ns[row] for row in TABLE}
+    numbers["samples"] = SAMPLES
     write_json(request.config.rootpath / RESULTS, numbers)
     with capsys.disabled():
-        print("\npaper loop, ns per sample:", json.dumps(numbers))
+        print("\npaper loop, ns per sample:", json.dumps(numbers, indent=1))

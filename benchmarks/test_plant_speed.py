@@ -30,6 +30,7 @@ from blocks.system import versions
 from plants.beam_kernels import (
     bank_step,
     cn_substeps,
+    columns_dot,
     modal_compliance_dot,
     modal_hermite_dot,
     nodal_hermite,
@@ -96,13 +97,15 @@ def modal_loop(
     p: tuple[np.ndarray, ...],
 ) -> None:
     """The modal plant: y at r_p from the analytic shapes, fixed rows, exact ZOH update."""
-    rigid_phi, rigid_gamma, phi, gamma, length, beta, hyperbolic, trigonometric, s_rows, d_rows = p
+    rigid_phi, rigid_gamma, phi, gamma, length, beta, hyperbolic, trigonometric = p[:8]
+    one, s_rows, d_columns = p[8:]
     for k in range(n):
         u, r_p = sources(k * TS)
         r = on_beam(r_p, length[0])
-        log[k] = x[0] + modal_compliance_dot(r, length[0], beta, hyperbolic, trigonometric, x, 2)
+        flexible = modal_compliance_dot(r, length[0], beta, hyperbolic, trigonometric, one[0], x, 2)
+        log[k] = x[0] + flexible
         rows_dot(s_rows, x, 2, x[0], sensors)
-        rows_dot(d_rows, x, 2, 0.0, shape)
+        columns_dot(d_columns, x, 2, 0.0, shape)
         bank_step(x, rigid_phi, rigid_gamma, phi, gamma, u)
 
 
@@ -116,13 +119,13 @@ def exact_loop(
     p: tuple[np.ndarray, ...],
 ) -> None:
     """The exact FD plant: y at r_p by Hermite on modal rows, fixed rows, exact ZOH update."""
-    rigid_phi, rigid_gamma, phi, gamma, nodes, grid, values, slopes, s_rows, d_rows = p
+    rigid_phi, rigid_gamma, phi, gamma, nodes, grid, values, slopes, s_rows, d_columns = p
     for k in range(n):
         u, r_p = sources(k * TS)
         r = on_beam(r_p, grid[1])
         log[k] = x[0] + modal_hermite_dot(r, nodes, grid[0], values, slopes, x, 2)
         rows_dot(s_rows, x, 2, x[0], sensors)
-        rows_dot(d_rows, x, 2, 0.0, shape)
+        columns_dot(d_columns, x, 2, 0.0, shape)
         bank_step(x, rigid_phi, rigid_gamma, phi, gamma, u)
 
 
@@ -159,10 +162,11 @@ ARRAYS = {  # the kernel arrays each loop unpacks, in its order
         "beta",
         "hyperbolic",
         "trigonometric",
+        "one_exponential",
         "sensor_rows",
-        "display_rows",
+        "display_columns",
     ),
-    "exact": (*BANK, "nodes", "grid", "values", "slopes", "sensor_rows", "display_rows"),
+    "exact": (*BANK, "nodes", "grid", "values", "slopes", "sensor_rows", "display_columns"),
     "implicit": (
         *("rigid_phi", "rigid_gamma", "nodes", "grid", "stiffness", "substitution"),
         *("load", "mass", "step", "substeps", "lagged", "dv", "slope_starts", "slope_weights"),

@@ -1,128 +1,196 @@
-"""Sweep throughput: 200 paper runs (3400 samples each) as one sweep on every core, against
-the same runs done one by one in this process the way `ltvff run` does them (load the spec,
-apply the --set overrides, build, run, measure; no figures or recording, which a sweep does
-not make either). Target: sweep runs/s >= 0.8 x cores x serial runs/s."""
+"""Sweep speed: the issue's 200 paper runs (3400 samples each; --grid
+blocks.ff.omega_s=1000:4000:20 --grid blocks.ff.zeta_s=0.05:0.5:10), with the default settings
+and with one RK4 substep (--set blocks.ff.substeps=1).
+
+Per run: the build (a rebuild, spec.build, against the worker's System.with_values), the
+Python overhead (a run in the worker less its build and its loop) and the loop alone (run_s).
+Throughput on every core, against the loop alone on every core (cores / loop s per run). The
+sweep end to end, `ltvff sweep` as a subprocess, against `python -c "import numpy"`, with the
+part of it that is not the runs' (a sweep of one run). Targets
+(issue 12): >= 400 runs/s default, >= 1000 runs/s with one substep, <= 1.5 s end to end.
+"""
 
 from __future__ import annotations
 
 import json
 import os
 import shutil
+import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 
-from blocks import BuildError
-from ltvff.cli import main
-from ltvff.jobs import measure
+from blocks import Spec
 from ltvff.metrics import write_json
-from ltvff.study import load_scenario, packaged_scenario, study_settings
-from ltvff.sweep import Dask, Processes, SweepPlan, grid_axis, make_plan, run_sweep
-from ltvff.sweep.executors import Executor
+from ltvff.scenario import load_scenario
+from ltvff.sweep import Processes, make_plan, parse_grid
+from ltvff.sweep.plan import SweepPlan
+from ltvff.sweep.worker import SweepBase, run_one
 
 RESULTS = "benchmarks/results/sweep_speed.json"
 ROUNDS = 3
-TARGET = 0.8
+GRID = ["blocks.ff.omega_s=1000:4000:20", "blocks.ff.zeta_s=0.05:0.5:10"]
+ONE_RUN = ["blocks.ff.omega_s=2000"]
+SETTINGS = {"default": [], "one_substep": ["blocks.ff.substeps=1"]}
+TARGET_RUNS_PER_S = {"default": 400.0, "one_substep": 1000.0}
+TARGET_END_TO_END_S = 1.5
+PLAN: SweepPlan = make_plan([parse_grid(axis) for axis in GRID])
+CORES = os.cpu_count() or 1
+LTVFF = Path(sys.executable).parent / "ltvff"  # the command as installed
 
 
-def _plan() -> SweepPlan:
-    omega = [float(v) for v in np.linspace(1500.0, 3500.0, 20)]
-    zeta = [float(v) for v in np.linspace(0.3, 0.8, 10)]
-    return make_plan(
-        [grid_axis("blocks.ff.omega_s", omega, "grid"), grid_axis("blocks.ff.zeta_s", zeta, "grid")]
-    )
+def spec_of(setting: str) -> Spec:
+    return load_scenario(None, SETTINGS[setting])
 
 
-PLAN = _plan()
-
-
-def serial_runs() -> None:
-    """Every planned run as an in-process `ltvff run` would do it."""
-    for run in PLAN.runs:
-        spec = load_scenario(
-            str(packaged_scenario()), [f"{k}={v!r}" for k, v in run.values.items()]
-        )
-        outcome = measure(spec, study_settings(spec))
-        assert outcome.metrics is not None, outcome.error
-
-
-def sweep_runs(executor: Executor) -> None:
-    """The same runs as one sweep into a fresh folder (tables and figure included)."""
-    out = Path(tempfile.mkdtemp(prefix="ltvff-sweep-bench-"))
-    try:
-        spec = load_scenario(str(packaged_scenario()), [])
-        result = run_sweep(spec, PLAN, out, executor, progress=False, report=lambda _: 0)
-        assert result.counts() == {"ok": len(PLAN.runs)}, result.counts()
-    finally:
-        shutil.rmtree(out, ignore_errors=True)
-
-
-def cli_runs(n: int) -> float:
-    """Runs per second of literal `ltvff run --no-rerun --set ...` calls in this process (they
-    also write results.npz, metrics.json and four figures: for information only)."""
-    out = Path(tempfile.mkdtemp(prefix="ltvff-run-bench-"))
-    try:
-        started = time.perf_counter()
-        for run in PLAN.runs[:n]:
-            assignments = [arg for k, v in run.values.items() for arg in ("--set", f"{k}={v!r}")]
-            assert main(["run", *assignments, "--no-rerun", "--force", "--out", str(out)]) == 0
-        return n / (time.perf_counter() - started)
-    finally:
-        shutil.rmtree(out, ignore_errors=True)
-
-
-def _fastest(work: Callable[[], None]) -> float:
+def fastest(work: Callable[[], Any], rounds: int = ROUNDS) -> float:
+    """Seconds of the fastest of `rounds` calls (the machine is shared: the least disturbed)."""
     times = []
-    for _ in range(ROUNDS):
+    for _ in range(rounds):
         started = time.perf_counter()
         work()
         times.append(time.perf_counter() - started)
     return min(times)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def warm() -> None:
-    serial_runs()  # compiled loop loaded, caches warm: both sides start equal
+def warmed(setting: str) -> SweepBase:
+    """A worker base with the system of the plan's structure built (as a sweep's parent does
+    before it forks its workers)."""
+    base = SweepBase(spec_of(setting))
+    first = PLAN.runs[0]
+    base.system_for(first, base.spec_for(first))
+    return base
 
 
-def test_serial_runs(benchmark: Any) -> None:
+def in_process_rows(base: SweepBase) -> list[dict[str, Any]]:
+    return [run_one(base, run) for run in PLAN.runs]
+
+
+def on_every_core(base: SweepBase) -> None:
+    rows = list(Processes(CORES).run(base, PLAN.runs))
+    assert len(rows) == len(PLAN.runs) and all(row["status"] == "ok" for row in rows)
+
+
+def cli_sweep(setting: str, axes: list[str] = GRID) -> None:
+    """`ltvff sweep` over `axes` (the plan's) into a fresh folder, as a user types it."""
+    out = Path(tempfile.mkdtemp(prefix="ltvff-sweep-bench-"))
+    sets = [arg for assignment in SETTINGS[setting] for arg in ("--set", assignment)]
+    grid = [arg for axis in axes for arg in ("--grid", axis)]
+    try:
+        subprocess.run(
+            [str(LTVFF), "sweep", *grid, *sets, "--out", str(out)],
+            check=True,
+            capture_output=True,
+        )
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def python_floor() -> None:
+    subprocess.run([sys.executable, "-c", "import numpy"], check=True)
+
+
+@pytest.fixture(scope="module")
+def bases() -> dict[str, SweepBase]:
+    return {setting: warmed(setting) for setting in SETTINGS}
+
+
+@pytest.mark.parametrize("setting", SETTINGS)
+def test_rebuild_per_run(benchmark: Any, setting: str) -> None:
+    benchmark.group = "one paper run's system"
+    spec = spec_of(setting)
+    benchmark.pedantic(spec.build, rounds=10)
+
+
+@pytest.mark.parametrize("setting", SETTINGS)
+def test_with_values_per_run(benchmark: Any, bases: dict[str, SweepBase], setting: str) -> None:
+    benchmark.group = "one paper run's system"
+    system = next(iter(bases[setting]._systems.values()))
+    benchmark.pedantic(lambda: system.with_values({"ff.omega_s": 2000.0}), rounds=10)
+
+
+@pytest.mark.parametrize("setting", SETTINGS)
+def test_sweep_on_every_core(benchmark: Any, bases: dict[str, SweepBase], setting: str) -> None:
     benchmark.group = "200 paper runs"
-    benchmark.pedantic(serial_runs, rounds=ROUNDS)
+    benchmark.pedantic(lambda: on_every_core(bases[setting]), rounds=ROUNDS)
 
 
-def test_sweep_runs(benchmark: Any) -> None:
-    benchmark.group = "200 paper runs"
-    benchmark.pedantic(lambda: sweep_runs(Processes()), rounds=ROUNDS)
+@pytest.mark.parametrize("setting", SETTINGS)
+def test_cli_sweep_end_to_end(benchmark: Any, setting: str) -> None:
+    benchmark.group = "ltvff sweep, 200 paper runs"
+    benchmark.pedantic(lambda: cli_sweep(setting), rounds=ROUNDS)
 
 
-def test_report_sweep_efficiency(
-    request: pytest.FixtureRequest, capsys: pytest.CaptureFixture[str]
+def per_run(base: SweepBase, setting: str) -> dict[str, float]:
+    """Seconds per run of each part, the fastest of ROUNDS passes over the plan in this
+    process (medians over the runs of a pass), and the sweep's throughput on every core."""
+    system = next(iter(base._systems.values()))
+    rebuild_s = fastest(spec_of(setting).build, 10)
+    loop_s = min(
+        system.run(samples=3400, progress=False).metadata["timing"]["run_s"]
+        for _ in range(10 * ROUNDS)
+    )
+    passes = [in_process_rows(base) for _ in range(ROUNDS)]
+    medians = [
+        {key: statistics.median(row[key] for row in rows) for key in ("build_s", "total_s")}
+        for rows in passes
+    ]
+    build_s = min(m["build_s"] for m in medians)
+    total_s = min(m["total_s"] for m in medians)
+    runs_per_s = len(PLAN.runs) / fastest(lambda: on_every_core(base))
+    ideal = CORES / loop_s  # the loop alone on every core, nothing else
+    return {
+        "rebuild_ms": rebuild_s * 1e3,
+        "with_values_ms": build_s * 1e3,
+        "loop_ms": loop_s * 1e3,
+        "overhead_ms": (total_s - build_s - loop_s) * 1e3,
+        "in_process_ms": total_s * 1e3,
+        "runs_per_s": runs_per_s,
+        "loop_alone_runs_per_s": ideal,
+        "ratio_to_loop_alone": runs_per_s / ideal,
+        "target_runs_per_s": TARGET_RUNS_PER_S[setting],
+        "meets_target": runs_per_s >= TARGET_RUNS_PER_S[setting],
+    }
+
+
+def end_to_end(setting: str, floor_s: float) -> dict[str, float]:
+    """The sweep's wall time, and what of it a sweep of one run takes (the command's start,
+    checks, build, tables and figure): the rest is the runs'."""
+    wall_s = fastest(lambda: cli_sweep(setting))
+    one_run_s = fastest(lambda: cli_sweep(setting, ONE_RUN))
+    return {
+        "wall_s": wall_s,
+        "one_run_wall_s": one_run_s,
+        "runs_part_s": wall_s - one_run_s,
+        "ratio_to_python_floor": wall_s / floor_s,
+        "target_s": TARGET_END_TO_END_S,
+        "meets_target": wall_s <= TARGET_END_TO_END_S,
+    }
+
+
+def test_report_sweep_speed(
+    request: pytest.FixtureRequest,
+    bases: dict[str, SweepBase],
+    capsys: pytest.CaptureFixture[str],
 ) -> None:
-    """Runs per second of both, and the sweep's share of cores x serial throughput."""
-    cores = os.cpu_count() or 1
-    serial = len(PLAN.runs) / _fastest(serial_runs)
-    swept = len(PLAN.runs) / _fastest(lambda: sweep_runs(Processes(cores)))
-    try:  # for information: a LocalCluster started and stopped by each sweep
-        on_dask = len(PLAN.runs) / _fastest(lambda: sweep_runs(Dask("local", cores)))
-    except BuildError:  # dask not installed
-        on_dask = None
-    numbers = {
+    """Every number above (fastest of repeated passes), into results/."""
+    floor_s = fastest(python_floor)
+    numbers: dict[str, Any] = {
         "runs": len(PLAN.runs),
         "samples_per_run": 3400,
-        "cores": cores,
-        "serial_runs_per_s": serial,
-        "sweep_runs_per_s": swept,
-        "efficiency": swept / (cores * serial),
-        "target": TARGET,
-        "meets_target": swept >= TARGET * cores * serial,
-        "dask_local_runs_per_s": on_dask,
-        "ltvff_run_cli_runs_per_s": cli_runs(10),
+        "cores": CORES,
+        "grid": GRID,
+        "python_floor_s": floor_s,
     }
+    for setting in SETTINGS:
+        numbers[setting] = per_run(bases[setting], setting)
+        numbers[setting]["end_to_end"] = end_to_end(setting, floor_s)
     write_json(request.config.rootpath / RESULTS, numbers)
     with capsys.disabled():
-        print("\nsweep throughput:", json.dumps(numbers))
+        print("\nsweep speed:", json.dumps(numbers, indent=1))

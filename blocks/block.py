@@ -44,7 +44,10 @@ class Block:
     `feedthrough` as {output: (inputs it depends on directly)}, None meaning every output on
     every input); override the matching methods when the structure depends on parameters.
     `components` as {output: ((name, unit), ...)} names a vector output's components, for
-    displays such as the rerun recording, which plots each on its own.
+    displays such as the rerun recording, which plots each on its own. `optional_outputs`
+    names outputs the kernels compute only when something reads them: one that no block
+    reads and the run does not log reaches the output kernel as an empty array, which it
+    must leave alone (write it by a loop over its length), and holds no value of the run.
     """
 
     type_name: ClassVar[str] = ""
@@ -53,6 +56,7 @@ class Block:
     state_size: ClassVar[int] = 0
     feedthrough: ClassVar[dict[str, tuple[str, ...]] | None] = None
     components: ClassVar[dict[str, tuple[tuple[str, str], ...]]] = {}
+    optional_outputs: ClassVar[tuple[str, ...]] = ()
 
     output: ClassVar[Callable[..., None]]
     update: ClassVar[Callable[..., None] | None] = None

@@ -3,13 +3,16 @@
 The generated module defines `run_chunk(k0, n, Ts, sig, state, params, log, strict)`:
 for each sample k = k0 .. k0+n-1 at t = k Ts it runs the output kernels in schedule order,
 writes the logged columns, then runs the update kernels. Blocks at rate r run only where
-k % r == 0 and hold their outputs in between. Every signal after the outputs of each sample
-and every state after its updates is added, times 0, into an accumulator (`seen_sig`,
-`seen_state`: 0 while all is finite, NaN from the first NaN or Inf on, a few vectorized
-additions a sample); one test of them at the end of the chunk gives (3, n): some value was
-non-finite at some sample, even one that no block read, no log kept and the next sample
-overwrote. Only when `strict` does the loop test every sample, to name where it began:
-(1, i) an output at sample k0+i, (2, i) a state updated at sample k0+i. (0, n): all finite.
+k % r == 0 and hold their outputs in between. An optional output (Block.optional_outputs)
+that no block reads and no log keeps is skipped: its kernel gets it as an empty array.
+After the outputs of each sample every other signal and every state (as the last updates
+left it, which the outputs just read) is summed, and the sum times 0 added into an
+accumulator (`seen`: 0 while all is finite, NaN from the first NaN or Inf on; a sum of huge
+finite values may overflow, a false alarm that the strict pass clears); one test of it and of
+the last states at the end of the chunk gives (3, n): some value was non-finite at some
+sample, even one that no block read, no log kept and the next sample overwrote. Only when
+`strict` does the loop test every value of every sample, to name where it began: (1, i) an
+output at sample k0+i, (2, i) a state updated at sample k0+i. (0, n): all finite.
 """
 
 from __future__ import annotations
@@ -35,23 +38,54 @@ def generate_source(
     """Python source of the fused loop for blocks `layouts`, outputs called in order `calls`,
     logging the signal slices `logged` (start, stop) side by side. check_every_sample=False
     checks only the values at the end of each chunk: the baseline of its cost's benchmark."""
+    signals, states = _computed(layouts, skipped_outputs(layouts, logged)), [(0, n_state)]
     lines = [
         *_declarations(layouts),
         "",
         "def run_chunk(k0, n, Ts, sig, state, params, log, strict):",
-        *_views(layouts),
-        f"    seen_sig, seen_state = np.zeros({n_sig}), np.zeros({n_state})",
+        *_views(layouts, skipped_outputs(layouts, logged)),
+        "    seen = np.zeros(1)",
         "    for i in range(n):",
         "        k = k0 + i",
         "        t = k * Ts",
         *_output_calls(layouts, calls),
-        *_sample_checks("sig", n_sig, 1, check_every_sample),
+        *_strict_check("sig", signals, 1),
+        *(_accumulated(signals, states) if check_every_sample else []),
         *_log_lines(logged),
         *_update_calls(layouts),
-        *_sample_checks("state", n_state, 2, check_every_sample),
+        *_strict_check("state", states, 2),
         *_chunk_end(n_sig, n_state, check_every_sample),
     ]
     return "\n".join(lines)
+
+
+def skipped_outputs(
+    layouts: Sequence[BlockLayout], logged: Sequence[tuple[int, int]]
+) -> frozenset[str]:
+    """The optional outputs 'block.port' that the loop skips: no block reads them (an input
+    is a slice of the signal vector) and no logged slice overlaps them."""
+    read = [*logged, *((a, b) for block in layouts for _, a, b in block.inputs)]
+    return frozenset(
+        f"{block.path}.{port}"
+        for block in layouts
+        for port, a, b in block.outputs
+        if port in block.optional_outputs and not any(c < b and a < d for c, d in read)
+    )
+
+
+def _computed(layouts: Sequence[BlockLayout], skipped: frozenset[str]) -> list[tuple[int, int]]:
+    """The (start, stop) runs of the signal vector that the outputs not skipped fill."""
+    filled = sorted(
+        (a, b) for block in layouts for port, a, b in block.outputs
+        if f"{block.path}.{port}" not in skipped
+    )  # fmt: skip
+    runs: list[tuple[int, int]] = []
+    for a, b in filled:
+        if runs and runs[-1][1] == a:
+            runs[-1] = (runs[-1][0], b)
+        else:
+            runs.append((a, b))
+    return runs
 
 
 def _declarations(layouts: Sequence[BlockLayout]) -> list[str]:
@@ -74,13 +108,17 @@ def _declarations(layouts: Sequence[BlockLayout]) -> list[str]:
     return lines
 
 
-def _views(layouts: Sequence[BlockLayout]) -> list[str]:
-    """Per block, its p, u, y and x as views of the flat buffers, made once per chunk."""
+def _views(layouts: Sequence[BlockLayout], skipped: frozenset[str]) -> list[str]:
+    """Per block, its p, u, y and x as views of the flat buffers, made once per chunk (a
+    skipped output as an empty one)."""
     lines: list[str] = []
     for i, block in enumerate(layouts):
         params = [f"params[{slot}]" for slot in block.param_slots]
         ins = [f"sig[{a}:{b}]" for _, a, b in block.inputs]
-        outs = [f"sig[{a}:{b}]" for _, a, b in block.outputs]
+        outs = [
+            f"sig[{a}:{a if f'{block.path}.{port}' in skipped else b}]"
+            for port, a, b in block.outputs
+        ]
         lines += [
             f"    # {block.path}",
             f"    p{i} = _P{i}{_tuple_of(params)}" if params else f"    p{i} = ()",
@@ -121,17 +159,31 @@ def _update_calls(layouts: Sequence[BlockLayout]) -> list[str]:
     ]
 
 
-def _sample_checks(buffer: str, size: int, status: int, accumulate: bool) -> list[str]:
-    """After the outputs (`sig`, status 1) or the updates (`state`, status 2) of a sample: add
-    the buffer into its accumulator, and when `strict` return at its first non-finite value.
+def _strict_check(buffer: str, runs: Sequence[tuple[int, int]], status: int) -> list[str]:
+    """After the outputs (`sig`, status 1) or the updates (`state`, status 2) of a sample:
+    when `strict`, return at the first non-finite value of the runs of the buffer that hold
+    values.
 
     The strict tests, never true unless strict, also keep LLVM from transforming the loop
     into slower code (measured: 167 vs 210 ns/sample on the representative loop)."""
-    accumulated = f"{_SAMPLE}accumulate_nonfinite(seen_{buffer}, {buffer}, {size})"
+    tests = " or ".join(
+        f"nonfinite({buffer}, {b})" if a == 0 else f"nonfinite({buffer}[{a}:], {b - a})"
+        for a, b in runs
+    )
+    return [f"{_SAMPLE}if strict and ({tests or 'False'}):", f"{_SAMPLE}    return {status}, i"]
+
+
+def _accumulated(
+    signals: Sequence[tuple[int, int]], states: Sequence[tuple[int, int]]
+) -> list[str]:
+    """The sample's values summed into the accumulator in one pass after its outputs: states
+    read back right after the updates wrote them cost a stall (measured on the representative
+    loop: a 4 % check instead of 6 to 8 %)."""
     return [
-        *([accumulated] if accumulate else []),
-        f"{_SAMPLE}if strict and nonfinite({buffer}, {size}):",
-        f"{_SAMPLE}    return {status}, i",
+        f"{_SAMPLE}accumulate_nonfinite(seen, {buffer}, {a}, {b})"
+        for buffer, runs in (("sig", signals), ("state", states))
+        for a, b in runs
+        if b > a
     ]
 
 
@@ -151,12 +203,12 @@ def _log_lines(logged: Sequence[tuple[int, int]]) -> list[str]:
 
 
 def _chunk_end(n_sig: int, n_state: int, accumulated: bool) -> list[str]:
-    """The chunk's status: 3 when a value was non-finite at some sample (the accumulators),
-    or at the last one (the buffers themselves, when nothing was accumulated); else 0."""
-    seen = "seen_" if accumulated else ""
-    return [
-        f"    if nonfinite({seen}sig, {n_sig}) or nonfinite({seen}state, {n_state}):",
-        "        return 3, n",
-        "    return 0, n",
-        "",
-    ]
+    """The chunk's status: 3 when a value was non-finite at some sample (the accumulator and
+    the last states, unless strict: the strict tests have seen every value), or at the last
+    one (the buffers themselves, when nothing was accumulated); else 0."""
+    found = (
+        f"not strict and (nonfinite(seen, 1) or nonfinite(state, {n_state}))"
+        if accumulated
+        else f"nonfinite(sig, {n_sig}) or nonfinite(state, {n_state})"
+    )
+    return [f"    if {found}:", "        return 3, n", "    return 0, n", ""]

@@ -1,16 +1,35 @@
-"""Allocation-free helpers for kernels (njit).
+"""Allocation-free helpers for kernels (njit), and how the loop calls kernels (`inlined`).
 
-Two costs to avoid in kernels, measured here: numba's slice assignment `y[:] = v` (~80 ns a
-call; a loop costs ~2 ns) and calls to other njit functions taking arrays (reference counts
-on every array, ~10 ns a call): write the loops in the kernel, or use `assign`, which numba
-inlines.
+Costs to avoid in kernels, measured here: numba's slice assignment `y[:] = v` (~80 ns a call;
+a loop costs ~2 ns) and calls to other njit functions taking arrays, and an `if` around code
+that uses arrays: on the error path of such a call and across such a branch numba keeps the
+reference counts of the kernel's arrays, two atomic operations per array and call (~200 ns in
+a kernel of 13 arrays). Write the loops in the kernel, use `assign`, which numba inlines, and
+helpers that are njit(inline="always").
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import numba
 import numpy as np
+from numba.core.registry import CPUDispatcher
 from numba.extending import overload
+
+_INLINED: dict[Any, Any] = {}
+
+
+def inlined(kernel: Any) -> Any:
+    """The njit `kernel` as the loop calls it: compiled with forceinline, so that LLVM inlines
+    it into the loop. A call costs more than most kernels: every array of p, u, y and x goes
+    as 7 to 9 words (measured on the paper loop: 600 instead of 330 ns per sample)."""
+    if not isinstance(kernel, CPUDispatcher) or kernel.targetoptions.get("forceinline"):
+        return kernel
+    if kernel not in _INLINED:
+        options = {**kernel.targetoptions, "forceinline": True}
+        _INLINED[kernel] = numba.jit(**options)(kernel.py_func)
+    return _INLINED[kernel]
 
 
 def assign(dst: np.ndarray, value: float | np.ndarray) -> None:
@@ -35,20 +54,24 @@ def _assign(dst, value):
     return copy
 
 
-def accumulate_nonfinite(guard: np.ndarray, values: np.ndarray, n: int) -> None:
-    """guard[:n] += values[:n] * 0: guard stays 0 while every value it has seen is finite and
-    turns NaN at the first NaN or Inf, so one check at the end covers every sample."""
-    with np.errstate(invalid="ignore"):  # Inf * 0 is the NaN wanted, not a warning
-        guard[:n] += values[:n] * 0.0
-
-
-@overload(accumulate_nonfinite, inline="always")
-def _accumulate_nonfinite(guard, values, n):
-    def accumulate(guard, values, n):  # independent elements: LLVM vectorizes the loop
-        for j in range(n):
-            guard[j] += values[j] * 0.0
-
-    return accumulate
+@numba.njit(inline="always")
+def accumulate_nonfinite(guard: np.ndarray, values: np.ndarray, start: int, stop: int) -> None:
+    """guard[0] += sum(values[start:stop]) * 0: guard stays 0 while every value it has seen
+    is finite and turns NaN at the first NaN or Inf (or at a sum that overflows, a false
+    alarm), so one check at the end covers every sample. One product by 0 per call and four
+    partial sums (as nonfinite): measured cheaper than a product and an accumulator per value."""
+    s0 = s1 = s2 = s3 = 0.0
+    j = start
+    while j + 4 <= stop:
+        s0 += values[j]
+        s1 += values[j + 1]
+        s2 += values[j + 2]
+        s3 += values[j + 3]
+        j += 4
+    while j < stop:
+        s0 += values[j]
+        j += 1
+    guard[0] += ((s0 + s1) + (s2 + s3)) * 0.0
 
 
 @numba.njit

@@ -17,6 +17,7 @@ import numpy as np
 
 from .block import Block, refused_as_build_error
 from .errors import BuildError, LtvffError
+from .kernels import inlined
 from .memory import FLOAT_BYTES, require
 from .wiring import FlatDiagram, Port, Wiring
 
@@ -36,6 +37,7 @@ class BlockLayout:
     state: tuple[int, int]
     output_kernel: Callable[..., None]
     update_kernel: Callable[..., None] | None
+    optional_outputs: frozenset[str] = frozenset()  # computed only when read (Block doc)
 
 
 @dataclass(frozen=True, eq=False)
@@ -81,6 +83,7 @@ def lay_out(flat: FlatDiagram, Ts: float, t_end: float | None) -> Layout:
                 state=(start, start + x0.shape[0]),
                 output_kernel=output_kernel,
                 update_kernel=update_kernel,
+                optional_outputs=frozenset(block.optional_outputs),
             )
         )
         arrays += prepared.values()
@@ -178,7 +181,8 @@ def _prepare(
             )
     with _preparing(path, f"its arrays at dt = {block.rate * Ts:g} s"):
         arrays = block.kernel_params(block.rate * Ts)
-        kernels = block.kernels()
+        output, update = block.kernels()
+        kernels = inlined(output), None if update is None else inlined(update)
         x0 = np.asarray(block.initial_state(), dtype=np.float64).ravel()
     if x0.shape[0] != block.n_states():
         raise BuildError(

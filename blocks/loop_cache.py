@@ -2,14 +2,18 @@
 
 Source files live in the cache directory named by a digest of the source and of everything
 its kernels reach; numba caches the compiled loop in `__pycache__` beside them, so a second
-process loads it without compiling and an edited kernel gives a new file. The folder must be
-the user's alone (numba's files are pickles: loading one runs code); a damaged file costs a
-warning and a compile, an unwritable folder a warning and a run without the disk cache.
+process loads it without compiling and an edited kernel gives a new file. Each kernel the loop
+calls is cached too, in `kernels/`, under a digest of everything it reaches: a new diagram of
+known blocks compiles only its loop. The folder must be the user's alone (numba's files are
+pickles: loading one runs code); a damaged file costs a warning and a compile, an unwritable
+folder a warning and a run without the disk cache. Before numba compiles a loop (not when it
+loads one) `compile_notice` is told so in one line.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import glob
 import hashlib
 import linecache
@@ -18,13 +22,22 @@ import sys
 import threading
 import warnings
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
 import numba
 import numpy as np
-from numba.core.caching import CompileResultCacheImpl, FunctionCache, InTreeCacheLocator
+from numba.core import sigutils, types
+from numba.core.caching import (
+    CompileResultCacheImpl,
+    FunctionCache,
+    InTreeCacheLocator,
+    NullCache,
+    _CacheLocator,
+)
+from numba.core.typing import signature
 
 from .codegen import generate_source
 from .errors import LtvffError
@@ -47,6 +60,21 @@ def cache_dir() -> Path:
 
 
 Loop = Callable[..., tuple[int, int]]
+
+
+def print_notice(message: str) -> None:
+    """Write 'ltvff: message' on stderr, one line."""
+    print(f"ltvff: {message}", file=sys.stderr, flush=True)
+
+
+compile_notice: Callable[[str], None] | None = print_notice
+"""Told one line before numba compiles a loop, never when it loads one from the disk cache:
+stderr by default; set None for silence, or a function of your own (a log, a progress bar)."""
+
+
+def _notify(message: str) -> None:
+    if compile_notice is not None:
+        compile_notice(message)
 
 
 class CacheWarning(UserWarning):
@@ -107,8 +135,20 @@ def _cache_folder() -> Path | None:
     return None
 
 
+def _kernel_folder(folder: Path | None) -> Path | None:
+    """The checked folder of the kernels' numba files, inside the cache folder, or None."""
+    if folder is None or not _usable_folder(folder / "kernels"):
+        return None
+    return folder / "kernels"
+
+
 def _kernels(layouts: Sequence[BlockLayout]) -> list[Callable[..., None]]:
     return [k for b in layouts for k in (b.output_kernel, b.update_kernel) if k is not None]
+
+
+def _callees(layouts: Sequence[BlockLayout]) -> list[Any]:
+    """The njit functions the loop calls, each once: its blocks' kernels and its own check."""
+    return list({id(f): f for f in [*_kernels(layouts), nonfinite]}.values())
 
 
 def loop_digest(source: str, layouts: Sequence[BlockLayout]) -> str:
@@ -167,11 +207,9 @@ class _LoopCacheImpl(CompileResultCacheImpl):
     _locator_classes = [InTreeCacheLocator]
 
 
-class _LoopCache(FunctionCache):
-    """numba's disk cache of one loop, where a file that cannot be read or written costs a
+class _GuardedCache(FunctionCache):
+    """numba's disk cache of one function, where a file that cannot be read or written costs a
     warning and a compile, never an exception: a damaged file is removed for the next process."""
-
-    _impl_class = _LoopCacheImpl
 
     def load_overload(self, sig: Any, target_context: Any) -> Any:
         try:
@@ -184,19 +222,164 @@ class _LoopCache(FunctionCache):
     def save_overload(self, sig: Any, data: Any) -> None:
         try:
             super().save_overload(sig, data)
-        except Exception as exc:  # the compiled loop is good: only the next process pays
+        except Exception as exc:  # the compiled code is good: only the next process pays
             _warn_once(f"cannot write {self._base()}.* ({_reason(exc)}): {_UNCACHED}")
 
     def _base(self) -> Path:
-        """This loop's cache files, less their ending: '.nbi' (index) or '.N.nbc' (data)."""
+        """This function's cache files, less their ending: '.nbi' (index) or '.N.nbc' (data)."""
         return Path(self.cache_path) / self._impl.filename_base
 
     def _discard(self) -> None:
-        """Remove this loop's index and data files."""
+        """Remove this function's index and data files."""
         base = self._base()
         for path in [Path(f"{base}.nbi"), *base.parent.glob(f"{glob.escape(base.name)}.*.nbc")]:
             with contextlib.suppress(OSError):  # then saving fails too, with its own warning
                 path.unlink(missing_ok=True)
+
+
+@dataclass(frozen=True)
+class _BeforeCompiling:
+    """What precedes numba's compile of the loop of `diagram`: the notice, and the disk caches
+    of the functions it calls, in the cache folder (None: uncached)."""
+
+    diagram: str
+    blocks: int
+    callees: tuple[Any, ...]
+    folder: Path | None
+
+    def __call__(self, loop_cached: bool) -> None:
+        kept = self.folder if loop_cached else None
+        _notify(_compile_message(self.diagram, self.blocks, kept))
+        _cache_kernels(self.callees, _kernel_folder(self.folder))
+
+
+class _LoopCache(_GuardedCache):
+    """The guarded disk cache of a loop; what must precede a compile is done on a miss."""
+
+    _impl_class = _LoopCacheImpl
+
+    def __init__(self, py_func: Any, before_compiling: _BeforeCompiling) -> None:
+        super().__init__(py_func)
+        self._before_compiling = before_compiling
+
+    def load_overload(self, sig: Any, target_context: Any) -> Any:
+        found = super().load_overload(sig, target_context)
+        if found is None:
+            self._before_compiling(loop_cached=True)
+        return found
+
+
+class _Uncached(NullCache):
+    """No disk cache for a loop: what must precede a compile is done at each one."""
+
+    def __init__(self, before_compiling: _BeforeCompiling) -> None:
+        self._before_compiling = before_compiling
+
+    def load_overload(self, sig: Any, target_context: Any) -> None:
+        self._before_compiling(loop_cached=False)
+
+
+class _KernelLocator(_CacheLocator):
+    """Where a kernel's numba files are: the checked kernels folder, under the kernel's digest
+    (a file per digest: closures of one function over other values do not take turns)."""
+
+    def __init__(self, folder: Path, digest: str, py_file: str) -> None:
+        self._folder, self._digest = folder, digest
+        self._py_file = py_file  # where numba's warning of a kernel it cannot cache points
+
+    def ensure_cache_path(self) -> None:
+        self._folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+
+    def get_cache_path(self) -> str:
+        return str(self._folder)
+
+    def get_source_stamp(self) -> str:
+        return self._digest
+
+    def get_disambiguator(self) -> str:
+        return self._digest
+
+    @classmethod
+    def from_function(cls, py_func: Any, py_file: str) -> None:
+        return None  # made for a kernel by _KernelCache, never found by numba's search
+
+
+class _KernelCacheImpl(CompileResultCacheImpl):
+    """numba's compile results of a kernel, at the place its locator says."""
+
+    def __init__(self, py_func: Any, locator: _KernelLocator) -> None:
+        self._lineno = py_func.__code__.co_firstlineno
+        self._locator = locator
+        name = f"{py_func.__module__}.{py_func.__qualname__}"
+        self._filename_base = self.get_filename_base(name, getattr(sys, "abiflags", ""))
+
+
+class _KernelCache(_GuardedCache):
+    """The guarded disk cache of a kernel in `folder`, valid while its digest is.
+
+    numba's own key holds the namedtuple classes of p, u and y, which each process makes
+    anew, so it never matches in the next process: the key here is the types as text with
+    their fields, and a loaded kernel takes this process's types, found the same."""
+
+    def __init__(self, py_func: Any, folder: Path, digest: str) -> None:
+        locator = _KernelLocator(folder, digest, py_func.__code__.co_filename)
+        self._impl_class = functools.partial(_KernelCacheImpl, locator=locator)
+        super().__init__(py_func)
+
+    def _index_key(self, sig: Any, codegen: Any) -> tuple[str, Any]:
+        return _types_text(sig), codegen.magic_tuple()
+
+    def load_overload(self, sig: Any, target_context: Any) -> Any:
+        found = super().load_overload(sig, target_context)
+        return None if found is None else _retyped(found, sig)
+
+
+def _types_text(sig: Any) -> str:
+    """The argument types of `sig` as text, with the fields of each namedtuple among them."""
+    args, _ = sigutils.normalize_signature(sig)
+    return repr([_type_text(arg) for arg in args])
+
+
+def _type_text(numba_type: types.Type) -> tuple[str, Any, list[Any]]:
+    fields = getattr(getattr(numba_type, "instance_class", None), "_fields", None)
+    inner = numba_type.types if isinstance(numba_type, types.BaseTuple) else ()
+    return str(numba_type), fields, [_type_text(item) for item in inner]
+
+
+def _retyped(found: Any, sig: Any) -> Any:
+    """A compile result loaded from disk, with this process's argument types for its own."""
+    args, _ = sigutils.normalize_signature(sig)
+    found.fndesc.argtypes = tuple(args)
+    return found._replace(signature=signature(found.signature.return_type, *args))
+
+
+def _kernel_digest(kernel: Any) -> str:
+    """Cache key of a kernel: everything it reaches, how it is compiled and cached, and the
+    numba, numpy and Python versions."""
+    options = repr(sorted(kernel.targetoptions.items()))
+    reached = fingerprint(kernel, _cache_kernels)
+    key = "\n".join([reached, options, numba.__version__, np.__version__, sys.version])
+    return hashlib.sha256(key.encode()).hexdigest()[:24]
+
+
+def _cache_kernels(functions: Sequence[Any], folder: Path | None) -> None:
+    """Give each of the njit `functions` that a new process can import the disk cache in
+    `folder`, under its digest; None takes back the caches given before."""
+    for function in functions:
+        if folder is not None and importable(function):
+            function._cache = _KernelCache(function.py_func, folder, _kernel_digest(function))
+        elif isinstance(function._cache, _KernelCache):
+            function._cache = NullCache()
+
+
+def _compile_message(name: str, blocks: int, folder: Path | None) -> str:
+    """The notice of a loop's compile: which diagram, and where it is kept for the next runs."""
+    diagram = f"diagram {name!r}" if name else "a diagram"
+    kept = "not cached: each new process compiles it again"
+    if folder is not None:
+        kept = f"cached in {folder} for the next runs"
+    count = f"{blocks} block" if blocks == 1 else f"{blocks} blocks"
+    return f"compiling the loop of {diagram} ({count}); {kept}"
 
 
 def _python_loop(source: str, layouts: Sequence[BlockLayout], digest: str) -> Loop:
@@ -205,24 +388,32 @@ def _python_loop(source: str, layouts: Sequence[BlockLayout], digest: str) -> Lo
     return _import_source(source, name, f"<{name}>", _kernel_globals(layouts, True)).run_chunk
 
 
-def _compiled_loop(source: str, layouts: Sequence[BlockLayout], digest: str) -> Loop:
-    """The njit loop, with numba's disk cache when the cache folder takes it and every kernel
-    can be imported again by the process that loads it."""
+def _compiled_loop(source: str, layouts: Sequence[BlockLayout], digest: str, diagram: str) -> Loop:
+    """The njit loop of `diagram`, with numba's disk cache when the cache folder takes it and
+    every kernel can be imported again by the process that loads it."""
     name = f"ltvff_loop_{digest}"
-    folder = _cache_folder() if importable(*_kernels(layouts)) else None
-    path = None if folder is None else folder / f"{name}.py"
+    folder = _cache_folder()
+    path = folder / f"{name}.py" if folder is not None and importable(*_kernels(layouts)) else None
     cached = path is not None and _write_once(path, source)
     filename = str(path) if cached else f"<{name}>"
     module = _import_source(source, name, filename, _kernel_globals(layouts, False))
     loop = numba.njit(error_model="numpy")(module.run_chunk)
-    return _with_disk_cache(loop) if cached else loop
+    before = _BeforeCompiling(diagram, len(layouts), tuple(_callees(layouts)), folder)
+    return _with_disk_cache(loop, before) if cached else _without_disk_cache(loop, before)
 
 
-def _with_disk_cache(loop: Any) -> Any:
+def _without_disk_cache(loop: Any, before_compiling: _BeforeCompiling) -> Any:
+    """The njit loop, compiled by each new process; `before_compiling` precedes each compile."""
+    loop._cache = _Uncached(before_compiling)
+    return loop
+
+
+def _with_disk_cache(loop: Any, before_compiling: _BeforeCompiling) -> Any:
     """The njit loop with the guarded disk cache (what loop.enable_caching() sets, but
     guarded), unless numba finds its __pycache__ unwritable."""
+    _without_disk_cache(loop, before_compiling)
     try:
-        loop._cache = _LoopCache(loop.py_func)
+        loop._cache = _LoopCache(loop.py_func, before_compiling)
     except (OSError, RuntimeError) as exc:  # RuntimeError: numba found no cache locator
         _warn_once(
             f"no place for numba's cache of {loop.py_func.__code__.co_filename} "
@@ -235,14 +426,19 @@ _LOADED: dict[tuple[str, bool], Loop] = {}
 _LOCK = threading.Lock()
 
 
-def load_loop(source: str, layouts: Sequence[BlockLayout], python: bool) -> tuple[Loop, str, bool]:
+def load_loop(
+    source: str, layouts: Sequence[BlockLayout], python: bool, diagram: str = ""
+) -> tuple[Loop, str, bool]:
     """The chunk function of this source (njit with disk cache, or plain Python), its key,
     and whether this process had it already (a rebuild with new numbers reuses it). numba
-    compiles it at its first call."""
+    compiles it at its first call, telling `compile_notice` first, with the `diagram` name."""
     digest = loop_digest(source, layouts)
     with _LOCK:
         reused = (digest, python) in _LOADED
         if not reused:
-            load = _python_loop if python else _compiled_loop
-            _LOADED[(digest, python)] = load(source, layouts, digest)
+            _LOADED[(digest, python)] = (
+                _python_loop(source, layouts, digest)
+                if python
+                else _compiled_loop(source, layouts, digest, diagram)
+            )
         return _LOADED[(digest, python)], digest, reused

@@ -13,12 +13,18 @@ parameter arrays) and advances in chunks, so one System serves any number of run
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import functools
 import importlib.metadata
 import math
 import platform
 import time
-from collections.abc import Iterable, Mapping, Sequence
+import warnings
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -28,13 +34,21 @@ from .block import Block
 from .codegen import generate_source
 from .errors import BuildError, LtvffError, SimulationError
 from .flatten import flatten
-from .layout import Layout, lay_out, rebind
+from .layout import (
+    BlockLayout,
+    Layout,
+    _bind,
+    _check_same_structure,
+    _prepare,
+    lay_out,
+    rebind,
+)
 from .loggers import Logger, default_progress
 from .loop_cache import load_loop
 from .memory import FLOAT_BYTES, require
 from .results import Results
 from .schedule import output_calls
-from .wiring import Wiring
+from .wiring import FlatDiagram, Wiring
 
 if TYPE_CHECKING:
     from .diagram import Diagram
@@ -90,7 +104,9 @@ class System:
         flat = flatten(diagram)
         calls = output_calls(flat)
         self.t_end = t_end
-        self.layout: Layout = lay_out(flat, self.Ts, t_end)
+        with _recording_warnings() as caught:
+            self.layout: Layout = lay_out(flat, self.Ts, t_end)
+        self.build_warnings: tuple[warnings.WarningMessage, ...] = tuple(caught)
         self.blocks: Mapping[str, Block] = self.layout.blocks
         self.signals: Mapping[str, slice] = self.layout.signals
         self.states: Mapping[str, slice] = self.layout.states
@@ -108,12 +124,15 @@ class System:
             logged,
         )
         self.loop, self.digest, self.loop_reused = load_loop(
-            self.source, self.layout.block_layouts, mode == "python"
+            self.source, self.layout.block_layouts, mode == "python", self.name
         )
         self.build_s = time.perf_counter() - started
-        compiling = time.perf_counter()
-        self.simulator().advance(0)  # compile now (or load from cache), not in the first run
-        self.compile_s = time.perf_counter() - compiling
+        self._warnings_of: dict[tuple[str, ...], Counter[tuple[type, str]]] = {}
+        self.compile_s = 0.0
+        if mode == "compiled":  # compile now (or load from cache), not in the first run
+            compiling = time.perf_counter()
+            self.simulator().advance(0)
+            self.compile_s = time.perf_counter() - compiling
 
     def source_of(self, path: str, port: str) -> str:
         """The output 'block.port' that drives input `port` of leaf block `path`."""
@@ -124,6 +143,101 @@ class System:
     def wiring(self, path: str) -> Wiring:
         """What block `path` may look at in this diagram (its drivers, Ts, t_end)."""
         return Wiring(self.layout.flat, path, self.Ts, self.t_end)
+
+    def with_values(self, values: Mapping[str, Any], spec: dict[str, Any] | None = None) -> System:
+        """This system with parameters 'block.param' set to `values`, as a rebuild of the
+        changed diagram gives it, its compiled loop shared: the blocks bound again, their
+        kernel arrays and initial state derived again, the build's warnings emitted again, and
+        `spec` (the data these values come from) in the results' metadata.
+
+        Bound again are the changed blocks, the blocks they drive whose bind is their own, and
+        the blocks whose bind returned a new block (it holds what it read, as a feedforward
+        holds its setpoint); a block whose bind returned itself (its arrays are its own) keeps
+        the checks and warnings of its build: a PID's loop check is not run again when only the
+        feedforward changes. A structural parameter, the rate, or a value that changes a
+        block's ports, state, kernels or array shapes is refused (BuildError): rebuild for it.
+        """
+        started = time.perf_counter()
+        declared = dict(self.layout.flat.blocks)
+        changed = _changed_blocks(declared, values)
+        declared.update(changed)
+        paths = self._bound_again(changed)
+        kept = self._warnings_without(paths)
+        _emit(kept)
+        with _recording_warnings() as caught:
+            derived = self._rederived(declared, paths, _first_keys(values))
+        derived.build_warnings = (*kept, *caught)
+        derived.spec = spec
+        derived.build_s = time.perf_counter() - started
+        return derived
+
+    def _bound_again(self, changed: Mapping[str, Block]) -> tuple[str, ...]:
+        """The blocks `with_values` binds again when `changed` replace theirs (layout order)."""
+        layout = self.layout
+        driven = {
+            path for (path, _), (source, _) in layout.flat.sources.items() if source in changed
+        }
+
+        def again(path: str) -> bool:
+            if path in changed:
+                return True
+            if type(layout.flat.blocks[path]).bind is Block.bind:
+                return False  # it reads nothing but its own values
+            return path in driven or layout.blocks[path] is not layout.flat.blocks[path]
+
+        return tuple(b.path for b in layout.block_layouts if again(b.path))
+
+    def _rederived(
+        self, declared: dict[str, Block], paths: Sequence[str], keys: Mapping[str, str]
+    ) -> System:
+        """A copy of this system with the blocks at `paths` of `declared` bound and prepared
+        again; a BuildError keyed by the block's key in `keys` (else its path) if one of them
+        would change the structure the loop was compiled for."""
+        layout = self.layout
+        flat = FlatDiagram(declared, layout.flat.sources, layout.flat.aliases)
+        bound = dict(layout.blocks)
+        arrays = list(layout.kernel_arrays)
+        x0 = layout.x0.copy()
+        index = {b.path: b for b in layout.block_layouts}
+        for path in paths:
+            block_layout = index[path]
+            bound[path] = _bind(flat, path, self.Ts, self.t_end)
+            prepared, kernels, state = _prepare(path, bound[path], self.Ts)
+            key = keys.get(path, path)
+            _check_same_structure(layout, block_layout, bound[path], prepared, key)
+            _check_same_kernels(layout.blocks[path], bound[path], block_layout, kernels, key)
+            for slot, array in zip(block_layout.param_slots, prepared.values(), strict=True):
+                arrays[slot] = array
+            x0[slice(*block_layout.state)] = state
+        derived = copy.copy(self)
+        derived.layout = dataclasses.replace(
+            layout,
+            flat=flat,
+            blocks=MappingProxyType(bound),
+            kernel_arrays=tuple(arrays),
+            x0=x0,
+        )
+        derived.blocks = derived.layout.blocks
+        derived.loop_reused = True
+        derived.compile_s = 0.0
+        derived._warnings_of = {}
+        return derived
+
+    def _warnings_without(self, paths: tuple[str, ...]) -> list[warnings.WarningMessage]:
+        """The build's warnings less those of binding and preparing the blocks at `paths`
+        (found by doing it again, once per set of paths)."""
+        if paths not in self._warnings_of:
+            with warnings.catch_warnings(record=True) as caught:
+                self._rederived(dict(self.layout.flat.blocks), paths, {})
+            self._warnings_of[paths] = Counter(_warning_key(w) for w in caught)
+        theirs = Counter(self._warnings_of[paths])
+        kept = []
+        for found in self.build_warnings:
+            if theirs[_warning_key(found)] > 0:
+                theirs[_warning_key(found)] -= 1
+            else:
+                kept.append(found)
+        return kept
 
     def require_log_memory(self, samples: int, key: str) -> None:
         """Refuse a run whose logged signals would not fit in memory, naming `key`."""
@@ -199,7 +313,7 @@ class System:
             "spec": self.spec,
             "versions": versions(),
             "digest": self.digest,
-            "timing": {"build_s": self.build_s, "compile_s": getattr(self, "compile_s", 0.0)},
+            "timing": {"build_s": self.build_s, "compile_s": self.compile_s},
         }
 
 
@@ -400,15 +514,9 @@ class Simulator:
         Blocks that look at their drivers when bound (feedforward reading its setpoint and
         POI) are bound again, so that they follow the change; all or nothing is changed. A
         structural parameter (see Param.structural) or the rate is refused: rebuild for it."""
-        path, _, param = name.rpartition(".")
-        if path not in self.system.blocks:
-            raise BuildError(f"no block {path!r}; blocks: {', '.join(self.system.blocks)}", name)
-        _refuse_structural(self._blocks[path], param, name)
-        try:
-            changed = self._blocks[path].with_values(**{param: value})
-        except LtvffError as exc:
-            raise exc.at(path) from None
-        blocks = {**self._blocks, path: changed}
+        changed = _changed_blocks(self._blocks, {name: value})
+        path = next(iter(changed))
+        blocks = {**self._blocks, **changed}
         for slot, new in rebind(self.system.layout, blocks, path, name):
             self._params[slot][...] = new
         self._blocks = blocks
@@ -432,3 +540,69 @@ def _refuse_structural(block: Block, param: str, name: str) -> None:
             "rebuild the diagram",
             name,
         )
+
+
+def _changed_blocks(declared: Mapping[str, Block], values: Mapping[str, Any]) -> dict[str, Block]:
+    """The blocks of `declared` with `values` ('block.param') set, by path; a BuildError keyed
+    by the value's name for an unknown block, a structural parameter or a refused value."""
+    grouped: dict[str, dict[str, Any]] = {}
+    for name, value in values.items():
+        path, _, param = name.rpartition(".")
+        if path not in declared:
+            raise BuildError(f"no block {path!r}; blocks: {', '.join(declared)}", name)
+        _refuse_structural(declared[path], param, name)
+        grouped.setdefault(path, {})[param] = value
+    changed = {}
+    for path, params in grouped.items():
+        try:
+            changed[path] = declared[path].with_values(**params)
+        except LtvffError as exc:
+            raise exc.at(path) from None
+    return changed
+
+
+def _first_keys(values: Mapping[str, Any]) -> dict[str, str]:
+    """The first name 'block.param' of `values` of each block, by block."""
+    keys: dict[str, str] = {}
+    for name in values:
+        keys.setdefault(name.rpartition(".")[0], name)
+    return keys
+
+
+def _check_same_kernels(
+    built: Block,
+    bound: Block,
+    block_layout: BlockLayout,
+    kernels: tuple[Callable[..., None], Callable[..., None] | None],
+    key: str,
+) -> None:
+    """A BuildError keyed `key` unless the rebound block has the kernels the loop was compiled
+    with and the direct feedthrough it was scheduled with."""
+    compiled = (block_layout.output_kernel, block_layout.update_kernel)
+    if kernels != compiled or bound.direct_feedthrough() != built.direct_feedthrough():
+        raise BuildError(
+            "this change alters the block's kernels or feedthrough: rebuild the diagram", key
+        )
+
+
+@contextmanager
+def _recording_warnings() -> Iterator[list[warnings.WarningMessage]]:
+    """The warnings raised inside (under the filters in force), kept in the list it gives
+    and shown as they would have been once it ends."""
+    with warnings.catch_warnings(record=True) as caught:
+        try:
+            yield caught
+        finally:
+            shown = list(caught)
+    for found in shown:
+        warnings.showwarning(found.message, found.category, found.filename, found.lineno)
+
+
+def _warning_key(found: warnings.WarningMessage) -> tuple[type, str]:
+    return found.category, str(found.message)
+
+
+def _emit(found: Iterable[warnings.WarningMessage]) -> None:
+    """Warn again, through the filters in force, with each warning's own place."""
+    for warning in found:
+        warnings.warn_explicit(warning.message, warning.category, warning.filename, warning.lineno)

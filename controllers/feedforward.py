@@ -22,7 +22,7 @@ def compliance_coefficients(model: StaticCompliance) -> FloatArray:
     return np.ascontiguousarray(model.polynomial.convert().coef, dtype=np.float64)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def eval_compliance(coeffs: FloatArray, r: float) -> tuple[float, float, float]:
     """C(r), C_r(r), C_rr(r) of the polynomial with ascending coefficients (Horner)."""
     c, c_r, c_rr = 0.0, 0.0, 0.0
@@ -33,13 +33,13 @@ def eval_compliance(coeffs: FloatArray, r: float) -> tuple[float, float, float]:
     return c, c_r, c_rr
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def acceleration_feedforward(m: float, a: float) -> float:
     """Rigid-body feedforward u = m a_d."""
     return m * a
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def snap_feedforward(m: float, a: float, s: float, C: float) -> float:
     """Snap feedforward u = m a_d - m^2 C s_d: LTI with C = C0, LTV with C = C(t)."""
     return m * a - m * m * C * s

@@ -28,7 +28,7 @@ from controllers.feedforward import (
     snap_feedforward,
 )
 from controllers.poi import PoiEvaluator
-from controllers.setpoint import phase_state
+from controllers.setpoint import phase_acceleration_in, phase_row, phase_state_in
 from plants.beam_blocks import ElasticBeamParams, RigidBodyParams
 from plants.compliance import StaticCompliance, compliance_model
 from plants.parameters import BeamParameters
@@ -105,6 +105,7 @@ class Feedforward(RigidBodyModel):
             "times": times,
             "states": states,
             "snaps": snaps,
+            "row": np.zeros(1, dtype=np.int64),  # the setpoint row the kernels found last
         }
 
 
@@ -117,7 +118,9 @@ class AccelerationFeedforward(Feedforward):
 
     @kernel
     def output(t, p, x, u, y):
-        a = phase_state(t + p.advance[0], p.times, p.states, p.snaps)[2]
+        at = t + p.advance[0]
+        p.row[0] = row = phase_row(at, p.times, p.row[0])
+        a = phase_acceleration_in(at, p.times, p.states, p.snaps, row)
         y.u[0] = acceleration_feedforward(p.mass[0], a)
 
 
@@ -189,7 +192,9 @@ class SnapLTIFeedforward(CompliantFeedforward):
 
     @kernel
     def output(t, p, x, u, y):
-        _, _, a, _, s = phase_state(t + p.advance[0], p.times, p.states, p.snaps)
+        at = t + p.advance[0]
+        p.row[0] = row = phase_row(at, p.times, p.row[0])
+        _, _, a, _, s = phase_state_in(at, p.times, p.states, p.snaps, row)
         y.u[0] = snap_feedforward(p.mass[0], a, s, p.C0[0])
 
 

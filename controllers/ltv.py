@@ -3,8 +3,10 @@
 Both inverses are 2-state ODEs x' = f(t, x) driven by y_d'', integrated by fixed-step RK4 with
 substeps per sample (docs/model.md section 6b; how many: controllers.stiffness). The numbers they
 read at a stage time are in one LTVInverse namedtuple, which kernels build from their parameter
-arrays; their functions are built around the POI evaluator (ltv_functions). Being closures,
-these compile once per process; inside a diagram they are part of its cached loop.
+arrays; their functions are built around the POI evaluator (ltv_functions). Kernels keep the
+setpoint row found last (it moves forward with time), and a sample's RK4 step starts from the
+stage its output evaluated: each stage time is evaluated once, for what it changes. Being
+closures, these compile once per process; inside a diagram they are part of its cached loop.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from controllers.feedforward import eval_compliance
 from controllers.poi import PoiEvaluator, chain_rule
-from controllers.setpoint import phase_state
+from controllers.setpoint import bisected_row, phase_acceleration_in, phase_row
 
 FloatArray = NDArray[np.float64]
 Signals = tuple[float, float, float, float]  # y_d'', C, C', C'' at one time
@@ -29,7 +31,7 @@ RESONANT = 1  # eq. 7-15, corrected k1, state [v, v']
 RESONANT_PRINTED_K1 = 2  # the paper's printed k1 (docs/model.md section 7.3), for comparison
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def compliance_inverse_gains(C: float, Cd: float, Cdd: float, m: float) -> tuple[float, float]:
     """k1, k2 of eq. 6 written as u'' = k1 u' + k2 u + y_d''/C: -2 C'/C and -(1 + m C'')/(m C)."""
     return -(2.0 * Cd / C), -((1.0 + m * Cdd) / (m * C))
@@ -41,10 +43,18 @@ def compliance_inverse_rhs(
 ) -> tuple[float, float]:
     """(u', u'') of eq. 6, the exact inverse of 1/(m p^2) + C(t), driven by y_d''."""
     k1, k2 = compliance_inverse_gains(C, Cd, Cdd, m)
-    return ud, k1 * ud + k2 * u + ydd / C
+    return compliance_inverse_rates(k1, k2, ydd / C, u, ud)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def compliance_inverse_rates(
+    k1: float, k2: float, forcing: float, u: float, ud: float
+) -> tuple[float, float]:
+    """compliance_inverse_rhs from its gains and its input term y_d''/C."""
+    return ud, k1 * ud + k2 * u + forcing
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def resonant_gains(
     C: float,
     Cd: float,
@@ -77,7 +87,15 @@ def resonant_rhs(
 ) -> tuple[float, float]:
     """(v', v'') = A(t) x + B(t) y_d'' of the resonant LTV inverse (eq. 15), x = [v, v']."""
     k1, k2, k3 = resonant_gains(C, Cd, Cdd, m, omega_s, zeta_s, printed_k1)
-    return vd, k2 * v + k1 * vd + k3 * ydd
+    return resonant_rates(k1, k2, k3 * ydd, v, vd)
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def resonant_rates(
+    k1: float, k2: float, forcing: float, v: float, vd: float
+) -> tuple[float, float]:
+    """resonant_rhs from its gains and its input term k3 y_d''."""
+    return vd, k2 * v + k1 * vd + forcing
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -95,6 +113,14 @@ def resonant_output(
 ) -> float:
     """u = C(t) x + D(t) y_d'' of eq. 15: C = [1 + k2/w^2, k1/w^2 + 2 zeta/w], D = k3/w^2."""
     k1, k2, k3 = resonant_gains(C, Cd, Cdd, m, omega_s, zeta_s, printed_k1)
+    return resonant_output_of(v, vd, ydd, k1, k2, k3, omega_s, zeta_s)
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def resonant_output_of(
+    v: float, vd: float, ydd: float, k1: float, k2: float, k3: float, omega_s: float, zeta_s: float
+) -> float:
+    """resonant_output from the gains k1, k2, k3 at that time."""
     w2 = omega_s * omega_s
     return (1.0 + k2 / w2) * v + (k1 / w2 + 2.0 * zeta_s / omega_s) * vd + (k3 / w2) * ydd
 
@@ -131,24 +157,83 @@ class LTVInverse(NamedTuple):
     phase_snaps: FloatArray
 
 
-@numba.njit(error_model="numpy")
-def ltv_rates(inv: LTVInverse, signal: Signals, x0: float, x1: float) -> tuple[float, float]:
-    """x' of the law's 2-state LTV inverse in state (x0, x1), given its signals at that time."""
+class InverseLaw(NamedTuple):
+    """The scalars of an LTVInverse: which law, and its constants."""
+
+    law: int
+    mass: float
+    omega_s: float
+    zeta_s: float
+
+
+# What the inverse's ODE reads at one time: its gains k1, k2, the gain g of y_d'' (k3 for the
+# resonant inverse, C for the compliance inverse, whose input is y_d''/C) and y_d''.
+Stage = tuple[float, float, float, float]
+
+# Inlined into the calling kernel: no call boundary, on whose error path numba would keep the
+# reference counts of every array the kernel holds (scalars only cross the law's branches).
+inline = numba.njit(inline="always", error_model="numpy")
+
+
+@inline
+def law_of(inv: LTVInverse) -> InverseLaw:
+    """The law and constants of an inverse."""
+    return InverseLaw(inv.law, inv.mass, inv.omega_s, inv.zeta_s)
+
+
+@inline
+def stage_of(law: InverseLaw, signal: Signals) -> Stage:
+    """The law's gains at one time from its signals there (docs/model.md sections 4.4-4.5)."""
     ydd, C, Cd, Cdd = signal
-    if inv.law == COMPLIANCE_INVERSE:
-        return compliance_inverse_rhs(x0, x1, ydd, C, Cd, Cdd, inv.mass)
-    printed = inv.law == RESONANT_PRINTED_K1
-    return resonant_rhs(x0, x1, ydd, C, Cd, Cdd, inv.mass, inv.omega_s, inv.zeta_s, printed)
+    if law.law == COMPLIANCE_INVERSE:
+        k1, k2 = compliance_inverse_gains(C, Cd, Cdd, law.mass)
+        return k1, k2, C, ydd
+    printed = law.law == RESONANT_PRINTED_K1
+    k1, k2, k3 = resonant_gains(C, Cd, Cdd, law.mass, law.omega_s, law.zeta_s, printed)
+    return k1, k2, k3, ydd
+
+
+@inline
+def forcing_of(law: InverseLaw, stage: Stage) -> float:
+    """The input term of x1' at a stage: y_d''/C (compliance inverse) or k3 y_d''."""
+    _, _, g, ydd = stage
+    return ydd / g if law.law == COMPLIANCE_INVERSE else g * ydd
+
+
+@inline
+def rates_at(
+    law: InverseLaw, stage: Stage, forcing: float, x0: float, x1: float
+) -> tuple[float, float]:
+    """x' of the law's 2-state LTV inverse in state (x0, x1) at a stage."""
+    if law.law == COMPLIANCE_INVERSE:
+        return compliance_inverse_rates(stage[0], stage[1], forcing, x0, x1)
+    return resonant_rates(stage[0], stage[1], forcing, x0, x1)
+
+
+@inline
+def output_at(law: InverseLaw, stage: Stage, x0: float, x1: float) -> float:
+    """The feedforward force from the inverse's state (x0, x1) at a stage: u = x0 for eq. 6,
+    eq. 15's output for the resonant inverse."""
+    if law.law == COMPLIANCE_INVERSE:
+        return x0
+    k1, k2, k3, ydd = stage
+    return resonant_output_of(x0, x1, ydd, k1, k2, k3, law.omega_s, law.zeta_s)
 
 
 class LTVFunctions(NamedTuple):
-    """The njit functions of the LTV inverses, built around one POI evaluator (ltv_functions)."""
+    """The njit functions of the LTV inverses, built around one POI evaluator (ltv_functions).
+
+    signals_from, step_from are what kernels run: the setpoint row found last is handed in
+    and the one found now handed back, and a sample's step starts from the stage its output
+    evaluated (stage_of, output_at)."""
 
     signals: Callable[[LTVInverse, float], Signals]
     derivative: Callable[[LTVInverse, float, float, float], tuple[float, float]]
     output: Callable[[LTVInverse, float, FloatArray], float]
     rk4_step: Callable[[LTVInverse, FloatArray, float, float, int], None]
     samples: Callable[[LTVInverse, float, float, int, int], FloatArray]
+    signals_from: Callable[[LTVInverse, float, int], tuple[Signals, int]]
+    step_from: Callable[[LTVInverse, Stage, FloatArray, float, float, int, int], int]
 
 
 @cache
@@ -158,87 +243,103 @@ def ltv_functions(poi: PoiEvaluator) -> LTVFunctions:
     They call `poi` as a constant, which a diagram's loop compiles in (and can cache); a
     function passed as an argument would be a run-time pointer, which numba cannot cache.
     """
-    signals = _signals_along(poi)
-    derivative, output, rk4_step = _integration(signals)
-    return LTVFunctions(signals, derivative, output, rk4_step, _sample_loop(output, rk4_step))
-
-
-def _signals_along(poi: PoiEvaluator) -> Callable[[LTVInverse, float], Signals]:
-    """signals(inv, t): the reference and the compliance along the POI `poi` at time t."""
+    signals_from = _signals_along(poi)
+    step_from = _rk4_from(signals_from)
 
     @numba.njit(error_model="numpy")
     def signals(inv: LTVInverse, t: float) -> Signals:
         """y_d''(t), C(t), C'(t), C''(t): reference and compliance along the POI at time t."""
-        ydd = phase_state(t, inv.phase_times, inv.phase_states, inv.phase_snaps)[2]
-        r, rd, rdd = poi(t, inv.poi_params)
-        C, C_r, C_rr = eval_compliance(inv.compliance, r)
-        Cd, Cdd = chain_rule(C_r, C_rr, rd, rdd)
-        return ydd, C, Cd, Cdd
-
-    return signals
-
-
-def _integration(
-    signals: Callable[[LTVInverse, float], Signals],
-) -> tuple[Callable[..., tuple[float, float]], Callable[..., float], Callable[..., None]]:
-    """derivative, output and rk4_step of the LTV inverses whose signals are `signals`."""
+        return signals_from(inv, t, bisected_row(t, inv.phase_times))[0]
 
     @numba.njit(error_model="numpy")
     def derivative(inv: LTVInverse, t: float, x0: float, x1: float) -> tuple[float, float]:
         """x' of the law's 2-state LTV inverse at time t and state (x0, x1)."""
-        return ltv_rates(inv, signals(inv, t), x0, x1)
+        law = law_of(inv)
+        stage = stage_of(law, signals(inv, t))
+        return rates_at(law, stage, forcing_of(law, stage), x0, x1)
 
     @numba.njit(error_model="numpy")
     def output(inv: LTVInverse, t: float, x: FloatArray) -> float:
         """The feedforward force u(t) from the inverse's state x at time t."""
         if inv.law == COMPLIANCE_INVERSE:
             return x[0]
-        ydd, C, Cd, Cdd = signals(inv, t)
-        printed = inv.law == RESONANT_PRINTED_K1
-        w, z = inv.omega_s, inv.zeta_s
-        return resonant_output(x[0], x[1], ydd, C, Cd, Cdd, inv.mass, w, z, printed)
+        law = law_of(inv)
+        return output_at(law, stage_of(law, signals(inv, t)), x[0], x[1])
 
     @numba.njit(error_model="numpy")
     def rk4_step(inv: LTVInverse, x: FloatArray, t: float, Ts: float, substeps: int) -> None:
-        """Advance the state x in place from t to t + Ts by `substeps` classical RK4 steps.
-
-        The signals are evaluated once per distinct stage time (start, middle, end of a step;
-        one step's end is the next one's start): 2 substeps + 1 evaluations instead of 4.
-        """
-        h = Ts / substeps
-        x0, x1 = x[0], x[1]
-        start = signals(inv, t)
-        for i in range(substeps):
-            ti = t + i * h
-            middle = signals(inv, ti + h / 2.0)
-            end = signals(inv, ti + h)
-            a0, a1 = ltv_rates(inv, start, x0, x1)
-            b0, b1 = ltv_rates(inv, middle, x0 + h / 2.0 * a0, x1 + h / 2.0 * a1)
-            c0, c1 = ltv_rates(inv, middle, x0 + h / 2.0 * b0, x1 + h / 2.0 * b1)
-            d0, d1 = ltv_rates(inv, end, x0 + h * c0, x1 + h * c1)
-            x0 += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
-            x1 += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-            start = end
-        x[0], x[1] = x0, x1
-
-    return derivative, output, rk4_step
-
-
-def _sample_loop(
-    output: Callable[[LTVInverse, float, FloatArray], float],
-    rk4_step: Callable[[LTVInverse, FloatArray, float, float, int], None],
-) -> Callable[[LTVInverse, float, float, int, int], FloatArray]:
-    """samples(inv, t0, Ts, n, substeps): the per-sample loop a feedforward block runs."""
+        """Advance the state x in place from t to t + Ts by `substeps` classical RK4 steps."""
+        signal, row = signals_from(inv, t, bisected_row(t, inv.phase_times))
+        step_from(inv, stage_of(law_of(inv), signal), x, t, Ts, substeps, row)
 
     @numba.njit(error_model="numpy")
     def samples(inv: LTVInverse, t0: float, Ts: float, n: int, substeps: int) -> FloatArray:
         """u at t0 + k Ts, k < n, from rest at t0: the per-sample loop a feedforward block runs."""
+        law = law_of(inv)
         x = np.zeros(2)
         u = np.empty(n)
+        row = 0
         for k in range(n):
             t = t0 + k * Ts
-            u[k] = output(inv, t, x)
-            rk4_step(inv, x, t, Ts, substeps)
+            signal, row = signals_from(inv, t, row)
+            stage = stage_of(law, signal)
+            u[k] = output_at(law, stage, x[0], x[1])
+            row = step_from(inv, stage, x, t, Ts, substeps, row)
         return u
 
-    return samples
+    return LTVFunctions(signals, derivative, output, rk4_step, samples, signals_from, step_from)
+
+
+def _signals_along(poi: PoiEvaluator) -> Callable[[LTVInverse, float, int], tuple[Signals, int]]:
+    """signals_from(inv, t, row): the reference and the compliance along the POI `poi` at
+    time t, and the setpoint row holding t, searched from `row`."""
+
+    @inline
+    def signals_from(inv: LTVInverse, t: float, row: int) -> tuple[Signals, int]:
+        """(y_d''(t), C(t), C'(t), C''(t)) and the setpoint row holding t."""
+        times = inv.phase_times
+        row = phase_row(t, times, row)
+        ydd = phase_acceleration_in(t, times, inv.phase_states, inv.phase_snaps, row)
+        r, rd, rdd = poi(t, inv.poi_params)
+        C, C_r, C_rr = eval_compliance(inv.compliance, r)
+        Cd, Cdd = chain_rule(C_r, C_rr, rd, rdd)
+        return (ydd, C, Cd, Cdd), row
+
+    return signals_from
+
+
+def _rk4_from(
+    signals_from: Callable[[LTVInverse, float, int], tuple[Signals, int]],
+) -> Callable[[LTVInverse, Stage, FloatArray, float, float, int, int], int]:
+    """step_from(inv, start, x, t, Ts, substeps, row) of the inverses whose signals are these."""
+
+    @inline
+    def step_from(
+        inv: LTVInverse, start: Stage, x: FloatArray, t: float, Ts: float, substeps: int, row: int
+    ) -> int:
+        """Advance the state x in place from t to t + Ts by `substeps` classical RK4 steps,
+        `start` the stage at t; the setpoint row reached is returned.
+
+        Each distinct stage time is evaluated once (start, middle, end of a step; one step's
+        end is the next one's start): 2 substeps evaluations, the start being the output's."""
+        law = law_of(inv)
+        h = Ts / substeps
+        x0, x1 = x[0], x[1]
+        for i in range(substeps):
+            ti = t + i * h
+            signal, row = signals_from(inv, ti + h / 2.0, row)
+            middle = stage_of(law, signal)
+            signal, row = signals_from(inv, ti + h, row)
+            end = stage_of(law, signal)
+            at_middle = forcing_of(law, middle)
+            a0, a1 = rates_at(law, start, forcing_of(law, start), x0, x1)
+            b0, b1 = rates_at(law, middle, at_middle, x0 + h / 2.0 * a0, x1 + h / 2.0 * a1)
+            c0, c1 = rates_at(law, middle, at_middle, x0 + h / 2.0 * b0, x1 + h / 2.0 * b1)
+            d0, d1 = rates_at(law, end, forcing_of(law, end), x0 + h * c0, x1 + h * c1)
+            x0 += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+            x1 += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+            start = end
+        x[0], x[1] = x0, x1
+        return row
+
+    return step_from

@@ -33,12 +33,16 @@ from controllers.ltv import (
     COMPLIANCE_INVERSE,
     RESONANT,
     RESONANT_PRINTED_K1,
+    InverseLaw,
     LTVInverse,
+    inline,
     inverse_gains,
     ltv_functions,
+    output_at,
+    stage_of,
 )
 from controllers.poi import FloatArray, PoiEvaluator, compliance_in_time
-from controllers.setpoint import phase_state
+from controllers.setpoint import phase_row, phase_state_in
 from controllers.stiffness import RK4_MARGIN, Stiffness, inverse_eigenvalues, stiffest_point
 from plants.modes import beam_modes
 
@@ -54,7 +58,9 @@ def _snap_ltv_kernel(poi: PoiEvaluator) -> Callable[..., None]:
     @numba.njit(error_model="numpy")
     def output(t, p, x, u, y):
         at = t + p.advance[0]
-        _, _, a, _, s = phase_state(at, p.times, p.states, p.snaps)
+        row = phase_row(at, p.times, p.row[0])
+        p.row[0] = row
+        _, _, a, _, s = phase_state_in(at, p.times, p.states, p.snaps, row)
         C = eval_compliance(p.compliance, poi(at, p.poi)[0])[0]
         y.u[0] = snap_feedforward(p.mass[0], a, s, C)
 
@@ -73,11 +79,15 @@ class SnapLTVFeedforward(TimeVaryingFeedforward):
 
 @cache
 def _ltv_kernels(poi: PoiEvaluator) -> tuple[Callable[..., None], Callable[..., None]]:
-    """Output and update kernels of the LTV inverses for one POI evaluator."""
-    functions = ltv_functions(poi)
-    ltv_output, ltv_rk4_step = functions.output, functions.rk4_step
+    """Output and update kernels of the LTV inverses for one POI evaluator.
 
-    @numba.njit(error_model="numpy")
+    The output evaluates the inverse at t + advance and keeps that stage in p.stage, where
+    the update (run after it at the same sample) starts its RK4 step; both keep the setpoint
+    row they reached in p.row."""
+    functions = ltv_functions(poi)
+    signals_from, step_from = functions.signals_from, functions.step_from
+
+    @inline
     def inverse(p):
         return LTVInverse(
             p.law[0],
@@ -93,12 +103,19 @@ def _ltv_kernels(poi: PoiEvaluator) -> tuple[Callable[..., None], Callable[..., 
 
     @numba.njit(error_model="numpy")
     def output(t, p, x, u, y):
-        force = ltv_output(inverse(p), t + p.advance[0], x)
+        signal, row = signals_from(inverse(p), t + p.advance[0], p.row[0])
+        p.row[0] = row
+        law = InverseLaw(p.law[0], p.mass[0], p.omega_s[0], p.zeta_s[0])
+        stage = stage_of(law, signal)
+        p.stage[0], p.stage[1], p.stage[2], p.stage[3] = stage
+        force = output_at(law, stage, x[0], x[1])
         y.u[0] = force if abs(force) <= p.u_max[0] else np.nan  # divergence guard
 
     @numba.njit(error_model="numpy")
     def update(t, p, x, u):
-        ltv_rk4_step(inverse(p), x, t + p.advance[0], p.dt[0], p.substeps[0])
+        start = (p.stage[0], p.stage[1], p.stage[2], p.stage[3])
+        ta = t + p.advance[0]
+        p.row[0] = step_from(inverse(p), start, x, ta, p.dt[0], p.substeps[0], p.row[0])
 
     return output, update
 
@@ -215,6 +232,7 @@ class LTVInverseFeedforward(TimeVaryingFeedforward):
             "u_max": np.array([float(self.divergence_ratio) * peak_force]),
             "substeps": np.array([self.chosen_substeps], dtype=np.int64),
             "dt": np.array([dt]),
+            "stage": np.zeros(4),  # the output's stage, where the update starts (_ltv_kernels)
         }
 
     def kernels(self) -> tuple[Callable[..., None], Callable[..., None]]:

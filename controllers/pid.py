@@ -16,7 +16,6 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
@@ -131,7 +130,9 @@ def _balanced_state_space(num: FloatArray, den: FloatArray) -> tuple[FloatArray,
 
     The companion form of tf2ss spans 30 decades here; the balanced one keeps rounding small.
     """
-    A, B, C, D = scipy.signal.tf2ss(num, den)
+    from scipy.signal import tf2ss  # here, not at import: it costs ~1 s of a process's start
+
+    A, B, C, D = tf2ss(num, den)
     n = A.shape[0]
     augmented = np.block([[A, B], [C, np.zeros((1, 1))]])
     _, (scale, _) = scipy.linalg.matrix_balance(augmented, permute=False, separate=True)
@@ -156,6 +157,8 @@ def tustin(gains: PIDGains, Ts: float, prewarp_hz: float | None = None) -> Discr
     num, den = transfer_function(gains)
     if len(den) == 1:  # a static gain (P): no state
         return DiscreteStateSpace(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), num[None])
+    from scipy.signal import cont2discrete
+
     continuous = _balanced_state_space(num, den)
-    A, B, C, D, _ = scipy.signal.cont2discrete(continuous, dt, method="bilinear")
+    A, B, C, D, _ = cont2discrete(continuous, dt, method="bilinear")
     return DiscreteStateSpace(*(np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B, C, D)))

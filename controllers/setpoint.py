@@ -49,7 +49,7 @@ _NEGLIGIBLE = 1e-12
 _NEWTON_ITERATIONS = 100
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def advance_state(
     p0: float, v0: float, a0: float, j0: float, snap: float, dt: float
 ) -> tuple[float, float, float, float]:
@@ -60,23 +60,69 @@ def advance_state(
     return p, v, a, j0 + dt * snap
 
 
-@numba.njit(cache=True, error_model="numpy")
-def phase_state(
-    t: float, times: FloatArray, states: FloatArray, snaps: FloatArray
-) -> tuple[float, float, float, float, float]:
-    """[p, v, a, j, snap] at time t from a table of constant-snap phases (kernels call this).
+# Inlined into the calling kernel (no call boundary: no reference counts on its arrays).
+inline = numba.njit(inline="always", error_model="numpy")
 
-    Row k of the table is a phase starting at times[k] (non-decreasing) in state
-    states[k] = [p, v, a, j] with snap snaps[k]; the last row is the final rest state.
-    Before the first start the first state holds, with zero snap; snap is right-continuous.
-    """
+
+@inline
+def phase_row(t: float, times: FloatArray, start: int) -> int:
+    """The row of a phase table holding time t (the last with times[k] <= t, clipped to the
+    table), searched from row `start`: a few steps when t moved little since `start` was found.
+
+    Any start in the table gives the same row, so a kernel may keep the last one it found
+    without trusting it (a restarted run, a re-run chunk and a new simulator just search
+    farther)."""
     clipped = min(max(t, times[0]), times[-1])
-    k = np.searchsorted(times, clipped, side="right") - 1
+    k = min(max(start, 0), times.shape[0] - 1)
+    while k + 1 < times.shape[0] and times[k + 1] <= clipped:
+        k += 1
+    while k > 0 and times[k] > clipped:
+        k -= 1
+    return k
+
+
+@inline
+def bisected_row(t: float, times: FloatArray) -> int:
+    """The row of a phase table holding time t, by bisection (for callers that keep none)."""
+    return np.searchsorted(times, min(max(t, times[0]), times[-1]), side="right") - 1
+
+
+@inline
+def phase_state_in(
+    t: float, times: FloatArray, states: FloatArray, snaps: FloatArray, k: int
+) -> tuple[float, float, float, float, float]:
+    """[p, v, a, j, snap] at time t in row k of the phase table (the row holding t)."""
+    clipped = min(max(t, times[0]), times[-1])
     snap = 0.0 if t < times[0] else snaps[k]
     p, v, a, j = advance_state(
         states[k, 0], states[k, 1], states[k, 2], states[k, 3], snap, clipped - times[k]
     )
     return p, v, a, j, snap
+
+
+@inline
+def phase_acceleration_in(
+    t: float, times: FloatArray, states: FloatArray, snaps: FloatArray, k: int
+) -> float:
+    """The acceleration of phase_state_in alone (the same arithmetic): what the inverses read."""
+    clipped = min(max(t, times[0]), times[-1])
+    snap = 0.0 if t < times[0] else snaps[k]
+    dt = clipped - times[k]
+    return states[k, 2] + dt * (states[k, 3] + dt * snap / 2.0)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def phase_state(
+    t: float, times: FloatArray, states: FloatArray, snaps: FloatArray
+) -> tuple[float, float, float, float, float]:
+    """[p, v, a, j, snap] at time t from a table of constant-snap phases, found by bisection.
+
+    Row k of the table is a phase starting at times[k] (non-decreasing) in state
+    states[k] = [p, v, a, j] with snap snaps[k]; the last row is the final rest state.
+    Before the first start the first state holds, with zero snap; snap is right-continuous.
+    Kernels keep the row they found (phase_row) and call phase_state_in.
+    """
+    return phase_state_in(t, times, states, snaps, bisected_row(t, times))
 
 
 @numba.njit(cache=True, error_model="numpy")

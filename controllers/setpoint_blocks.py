@@ -1,8 +1,9 @@
 """Setpoint blocks: the snap-limited move and the back-and-forth scan as one [p, v, a, j, s] port.
 
 The output kernel evaluates the planner's phase table analytically at every sample
-(controllers.setpoint.phase_state). Feedforward blocks read the same table through
-`phase_table(Ts)` to evaluate the reference at times of their own (advance, RK4 stages).
+(controllers.setpoint.phase_state_in, in the row phase_row finds from the one found last).
+Feedforward blocks read the same table through `phase_table(Ts)` to evaluate the reference at
+times of their own (advance, RK4 stages).
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ from controllers.setpoint import (
     PhaseTable,
     ScanSequence,
     SnapProfile,
-    phase_state,
+    phase_row,
+    phase_state_in,
     plan_scan_sequence,
     plan_snap_profile,
 )
@@ -85,12 +87,14 @@ class PlannedSetpoint(Block):
         times, states, snaps = (
             np.array(a, dtype=np.float64) for a in self._planned(dt).phase_table
         )
-        return {"times": times, "states": states, "snaps": snaps}
+        row = np.zeros(1, dtype=np.int64)  # the row the kernel found last (phase_row)
+        return {"times": times, "states": states, "snaps": snaps, "row": row}
 
     @kernel
     def output(t, p, x, u, y):
-        y.ref[0], y.ref[1], y.ref[2], y.ref[3], y.ref[4] = phase_state(
-            t, p.times, p.states, p.snaps
+        p.row[0] = row = phase_row(t, p.times, p.row[0])
+        y.ref[0], y.ref[1], y.ref[2], y.ref[3], y.ref[4] = phase_state_in(
+            t, p.times, p.states, p.snaps, row
         )
 
 

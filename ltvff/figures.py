@@ -3,24 +3,30 @@ logged signals of a plain diagram, and for the paper's study Fig. 6, 7, 8a, 8b a
 plant's Bode plot.
 
 Every function draws one matplotlib Figure (no pyplot: no GUI backend, nothing to close) and
-returns it; `save` writes it as PNG atomically. Titles say what a figure shows; a "Fig. N"
-title is given by the caller only for the paper's study.
+returns it; `save` writes it as PNG atomically. `draw` draws a FigureTask (how a job hands its
+figures to ltvff.drawing) into the temporary file ltvff.drawing moves into place. Titles say
+what a figure shows; a "Fig. N" title is given by the caller only for the paper's study.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import io
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
-from numpy.typing import ArrayLike
 
 from blocks import Results
 from blocks.files import atomic_write
+from ltvff.bode import BodeResponse, FrozenPlant, bode_response
 
+if TYPE_CHECKING:
+    from ltvff.drawing import FigureTask
+
+DPI = 130
 SCAN_COLOUR = "#f2d7a6"
 DERIVATIVES = (
     ("position", "m"),
@@ -34,26 +40,12 @@ MARGIN = 0.1  # of the data's span, around the data of a zoomed panel
 DECADES_BELOW_BEST = 2  # a log panel of |e| shows this far below the best variant's peak
 LABELLED_COLUMNS = 10  # a wider logged signal is drawn as an image
 ENVELOPE_POINTS = 300  # chunks of a log panel of |e|
-BODE_POINTS = 2000
-BODE_LOWEST_HZ = 10.0
-BODE_HIGHEST_HZ = 1e4  # at least: the grid reaches past the Nyquist frequency and the top mode
-
-
-class FrozenPlant(Protocol):
-    """A plant whose Bode plot can be drawn: its response with the POI frozen at each r_p, and
-    the modes of that model (their omega [rad/s] bound the frequency grid)."""
-
-    def frequency_response(self, positions: ArrayLike, omega: ArrayLike) -> np.ndarray: ...
-
-    def bode_modes(self) -> int: ...
-
-    def frozen_modes(self) -> Any: ...
 
 
 def save(figure: Figure, path: Path) -> Path:
     """Write the figure as PNG atomically."""
     with atomic_write(path, suffix=".png") as tmp:
-        figure.savefig(tmp, dpi=130)
+        figure.savefig(tmp, dpi=DPI)
     return path
 
 
@@ -223,13 +215,6 @@ def error_all(
     return figure
 
 
-def _bode_frequencies(plant: FrozenPlant, nyquist_hz: float) -> np.ndarray:
-    """A log grid from 10 Hz past both the Nyquist frequency and the plant's highest mode."""
-    top_mode = plant.frozen_modes().omega.max(initial=0.0) / (2.0 * np.pi)
-    top = max(BODE_HIGHEST_HZ, 2.0 * top_mode, 2.0 * nyquist_hz)
-    return np.geomspace(BODE_LOWEST_HZ, top, BODE_POINTS)
-
-
 def _bode_axes(
     axes: Sequence[Axes], freqs: np.ndarray, positions: np.ndarray, response: np.ndarray
 ) -> None:
@@ -247,14 +232,15 @@ def _bode_axes(
 def plant_bode(plant: FrozenPlant, positions: Sequence[float], Ts: float, name: str) -> Figure:
     """The plant `name` from force u [N] to the POI position y(r_p) [m], frozen at several r_p
     (magnitude and phase), with the Nyquist frequency of its sample time Ts marked."""
-    nyquist = 0.5 / Ts
-    n_modes = plant.bode_modes()
-    freqs = _bode_frequencies(plant, nyquist)
-    r_list = np.atleast_1d(np.asarray(positions, dtype=float))
-    response = plant.frequency_response(r_list, 2.0 * np.pi * freqs)
+    return bode(bode_response(plant, positions, Ts), name)
+
+
+def bode(data: BodeResponse, name: str) -> Figure:
+    """plant_bode's figure of a response computed beforehand (ltvff.bode)."""
+    nyquist, n_modes = data.nyquist_hz, data.modes
     figure = Figure(figsize=(7, 6), layout="constrained")
     axes = figure.subplots(2, 1, sharex=True)
-    _bode_axes(axes, freqs, r_list, response)
+    _bode_axes(axes, data.freqs_hz, data.positions, data.response)
     axes[0].legend(title=f"{n_modes} modes")
     for ax in axes:
         ax.axvline(nyquist, color="0.3", ls=":", lw=1.2)
@@ -304,3 +290,52 @@ def logged_signals(results: Results, title: str) -> Figure:
     axes[-1].set_xlabel("time [s]")
     axes[0].set_title(title)
     return figure
+
+
+DRAWINGS: dict[str, Callable[..., Figure]] = {
+    function.__name__: function
+    for function in (
+        tracking_error,
+        setpoint,
+        compliance_over_trajectory,
+        feedforward_difference,
+        error_all,
+        bode,
+        logged_signals,
+    )
+}
+
+
+# Relative drawing times (measured on the paper's figures): how ltvff.drawing shares them out.
+COSTS = {
+    "tracking_error": 1.2,
+    "setpoint": 1.8,
+    "compliance_over_trajectory": 1.0,
+    "feedforward_difference": 0.8,
+    "error_all": 3.0,
+    "bode": 2.0,
+    "logged_signals": 1.0,
+}
+
+
+def figure_of(task: FigureTask) -> Figure:
+    """A task's figure: DRAWINGS[task.drawing] of its arguments."""
+    return DRAWINGS[task.drawing](*task.args)
+
+
+def draw(task: FigureTask, tmp: Path) -> None:
+    """Write a task's figure as PNG to `tmp` (ltvff.drawing moves it to task.path)."""
+    figure_of(task).savefig(tmp, dpi=DPI, format="png")
+
+
+def warm_up() -> None:
+    """Draw a small figure with what the figures use (constrained layout, log axis, math text,
+    legend) once, unsaved: fonts, text layout and the math parser are loaded before the first
+    figure of a job is asked for."""
+    figure = Figure(figsize=(2, 2), layout="constrained")
+    ax = figure.subplots()
+    ax.semilogy([1.0, 2.0], [1.0, 10.0], label="a")
+    ax.set_ylabel("a [m/s$^2$]")
+    ax.set_title("warm-up")
+    ax.legend()
+    figure.savefig(io.BytesIO(), format="png", dpi=30)

@@ -1,5 +1,6 @@
 """Which figures a run and a comparison write, named and titled from the resolved study: the
-paper's figure names and "Fig. N" titles only for the paper's study."""
+paper's figure names and "Fig. N" titles only for the paper's study. Each is a FigureTask, its
+data computed here, for ltvff.drawing to draw (this module imports no matplotlib)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from blocks import Results
-from ltvff import figures
+from ltvff.bode import bode_response
+from ltvff.drawing import FigureTask
 from ltvff.settings import StudySettings, paper_study
 from ltvff.study import ResolvedStudy, StudyPlant, logged
 from plants.compliance import static_compliance
@@ -28,7 +30,7 @@ def paper_figure(paper: bool, number: int, stem: str, title: str) -> tuple[str, 
     return title, f"{stem}.png"
 
 
-def _setpoint_figure(study: ResolvedStudy, results: Results, out: Path) -> list[Path]:
+def _setpoint_figure(study: ResolvedStudy, results: Results, out: Path) -> list[FigureTask]:
     """The setpoint and its derivatives (Fig. 7), when the study's setpoint logs all five."""
     reference = None if study.setpoint is None else results.get(study.setpoint)
     if reference is None or reference.shape[1:] != (SETPOINT_COLUMNS,):
@@ -37,50 +39,49 @@ def _setpoint_figure(study: ResolvedStudy, results: Results, out: Path) -> list[
     title, name = paper_figure(
         study.paper, 7, "setpoint", f"setpoint and its derivatives ({study.setpoint})"
     )
-    return [figures.save(figures.setpoint(results.t, reference, study.scan, title), out / name)]
+    return [FigureTask("setpoint", (results.t, reference, study.scan, title), out / name)]
 
 
 def _plant_figures(
     study: ResolvedStudy, plant: StudyPlant, results: Results, out: Path
-) -> list[Path]:
+) -> list[FigureTask]:
     """The compliance along the POI trajectory (Fig. 6, when r_p is logged) and bode.png."""
-    written = []
+    tasks = []
     if plant.poi in results:
         r_p = results[plant.poi]
         beam, _ = plant.block.frozen_model()
         title, name = paper_figure(
             study.paper, 6, "compliance", "compliance at the moving point of interest"
         )
-        figure = figures.compliance_over_trajectory(
-            results.t, r_p, static_compliance(beam, r_p), title
-        )
-        written.append(figures.save(figure, out / name))
-    figure = figures.plant_bode(plant.block, BODE_POSITIONS, study.Ts, plant.path)
-    written.append(figures.save(figure, out / "bode.png"))
-    return written
+        compliance = static_compliance(beam, r_p)
+        arguments = (results.t, r_p, compliance, title)
+        tasks.append(FigureTask("compliance_over_trajectory", arguments, out / name))
+    bode = bode_response(plant.block, BODE_POSITIONS, study.Ts)
+    tasks.append(FigureTask("bode", (bode, plant.path), out / "bode.png"))
+    return tasks
 
 
-def run_figures(study: ResolvedStudy, results: Results, out: Path) -> list[Path]:
+def run_figures(study: ResolvedStudy, results: Results, out: Path) -> list[FigureTask]:
     """error.png, the setpoint and compliance figures and bode.png of a study's run (paper
     names and titles only for the paper's study)."""
     assert study.scan is not None
     error = logged(results, study.error, "study.error")
     title = f"Tracking error {study.error} of {study.name}"
-    figure = figures.tracking_error(results.t, {study.name: error}, study.scan, title, study.error)
-    written = [figures.save(figure, out / "error.png")]
-    written += _setpoint_figure(study, results, out)
+    arguments = (results.t, {study.name: error}, study.scan, title, study.error)
+    tasks = [FigureTask("tracking_error", arguments, out / "error.png")]
+    tasks += _setpoint_figure(study, results, out)
     if study.plant is not None:
-        written += _plant_figures(study, study.plant, results, out)
-    return written
+        tasks += _plant_figures(study, study.plant, results, out)
+    return tasks
 
 
-def signal_figures(name: str, results: Results, out: Path) -> list[Path]:
+def signal_figures(name: str, results: Results, out: Path) -> list[FigureTask]:
     """signals.png: every logged signal of a run without a [study] (none when nothing is
     logged)."""
     if not len(results):
         return []
-    figure = figures.logged_signals(results, f"Logged signals of {name}")
-    return [figures.save(figure, out / "signals.png")]
+    plain = Results(results.t, results.signals)  # the signals, without the metadata
+    return [FigureTask("logged_signals", (plain, f"Logged signals of {name}"), out / "signals.png")]
 
 
 def compare_figures(
@@ -88,25 +89,25 @@ def compare_figures(
     runs: Mapping[str, Results],
     scan: tuple[float, float],
     out: Path,
-) -> None:
+) -> list[FigureTask]:
     """error_all.png of every variant's run; for the paper's study fig8b_error.png (snap_lti
     and resonant_ltv) and fig8a_feedforward.png (their forces beyond acc)."""
     t = next(iter(runs.values())).t
     errors = {name: logged(r, settings.error, "study.error") for name, r in runs.items()}
-    figures.save(figures.error_all(t, errors, scan, settings.error), out / "error_all.png")
+    tasks = [FigureTask("error_all", (t, errors, scan, settings.error), out / "error_all.png")]
     paper = [name for name in PAPER_VARIANTS if name in runs]
     if not (paper and paper_study(settings)):
-        return
+        return tasks
     title = f"Fig. 8b: tracking error {settings.error} of {' and '.join(paper)}"
-    figure = figures.tracking_error(t, {n: errors[n] for n in paper}, scan, title, settings.error)
-    figures.save(figure, out / "fig8b_error.png")
+    shown = {n: errors[n] for n in paper}
+    arguments = (t, shown, scan, title, settings.error)
+    tasks.append(FigureTask("tracking_error", arguments, out / "fig8b_error.png"))
     if REFERENCE_VARIANT not in runs:
-        return
+        return tasks
 
     def force(name: str) -> np.ndarray:
         return logged(runs[name], settings.feedforward or "", "study.feedforward")
 
-    figure = figures.feedforward_difference(
-        t, {n: force(n) for n in paper}, force(REFERENCE_VARIANT), scan
-    )
-    figures.save(figure, out / "fig8a_feedforward.png")
+    arguments = (t, {n: force(n) for n in paper}, force(REFERENCE_VARIANT), scan)
+    tasks.append(FigureTask("feedforward_difference", arguments, out / "fig8a_feedforward.png"))
+    return tasks

@@ -3,7 +3,8 @@
 `run` writes results.npz, metrics.json, recording.rrd and the figures into its folder;
 `compare` writes comparison.json, comparison.md and overlay figures; each writes spec.toml,
 the resolved spec that repeats them, into a folder it may write to (ltvff.outputs). Files are
-written atomically; a run that stops numerically still writes what it computed.
+written atomically; a run that stops numerically still writes what it computed. The figures
+are drawn by workers that start with the job (ltvff.drawing).
 """
 
 from __future__ import annotations
@@ -17,7 +18,10 @@ from blocks import BuildError, Logger, LtvffError, Results, SimulationError, Spe
 from blocks.deprecation import moved_names
 from blocks.files import write_text_atomic
 from blocks.sampling import spec_samples
+from ltvff.drawing import Drawer
+from ltvff.forked_logger import LoggerProcess
 from ltvff.job_figures import compare_figures, run_figures, signal_figures
+from ltvff.job_recording import recording_factory, warm_up
 from ltvff.metrics import comparison_document, error_metrics, metrics_document, write_json
 from ltvff.outputs import claim_folder, named, write_spec
 from ltvff.overrides import override_lines, override_notes
@@ -26,7 +30,7 @@ from ltvff.study import ResolvedStudy, check_run, logged, resolve_study
 from ltvff.variants import Variant, refuse_untaken, variants
 
 if TYPE_CHECKING:
-    from ltvff.recording import BeamView, RerunRecording
+    from ltvff.recording import RerunRecording
 
 __getattr__ = moved_names(
     __name__,
@@ -88,36 +92,14 @@ def measure(
     return outcome
 
 
-def _beam_view(study: ResolvedStudy) -> BeamView | None:
-    """The beam drawn deforming in the recording, when the study's plant logs its shape: the
-    POI and the sensors as points on it."""
-    from ltvff.recording import BeamPoints, BeamView
-
-    plant = study.plant
-    if plant is None or f"{plant.path}.shape" not in study.logged:
-        return None
-    name = plant.path
-    return BeamView(
-        shape=f"{name}.shape",
-        positions=plant.block.display_positions(),
-        exaggeration=study.settings.exaggeration,
-        rigid=f"{name}.y_rb",
-        points=(
-            BeamPoints(f"{name}.y", plant.poi, "POI"),
-            BeamPoints(f"{name}.y_sensors", plant.block.sensors, "sensors"),
-        ),
-    )
-
-
-def _recording(path: Path, made: list[RerunRecording]) -> Callable[[ResolvedStudy], list[Logger]]:
-    """The loggers of `ltvff run`: a rerun recording to `path`, the study's signals titled with
-    their units, with the beam view when there is a plant, kept in `made` so that it can be
-    shown to a viewer once every file is written."""
+def _recording(
+    path: Path, recorder: LoggerProcess, made: list[Logger]
+) -> Callable[[ResolvedStudy], list[Logger]]:
+    """The loggers of `ltvff run`: its recording to `path` (ltvff.job_recording), made by
+    `recorder` (in this process for a run shown to a viewer), kept in `made`."""
 
     def make(study: ResolvedStudy) -> list[Logger]:
-        from ltvff.recording import RerunRecording
-
-        made.append(RerunRecording(path, titles=dict(study.titles), beam=_beam_view(study)))
+        made.append(recorder.logger(recording_factory(path, study)))
         return made[-1:]
 
     return make
@@ -156,27 +138,32 @@ def run_job(
     viewer = spawn or connect is not None
     if viewer:
         _check_viewer(rerun, spawn, connect)
-    check_run(chosen)
-    claim_folder(out, chosen.spec, "run", force)
-    made: list[RerunRecording] = []
-    loggers = _recording(out / "recording.rrd", made) if rerun else None
-    outcome = measure(chosen.spec, study_settings(chosen.spec), mode, loggers)
-    results, study = outcome.results, outcome.study
-    assert results is not None and study is not None
-    outcome.files.append(results.save(out / "results.npz"))
-    outcome.files.append(write_spec(out, chosen.spec, "run"))
-    outcome.files += [recording.path for recording in made if recording.path is not None]
+    aside = rerun and not viewer  # the recording made by a process of its own
+    with Drawer() as drawer, LoggerProcess(warm_up if aside else None) as recorder:
+        check_run(chosen)  # while the drawer and the recorder warm up
+        claim_folder(out, chosen.spec, "run", force)
+        made: list[Logger] = []
+        recording = out / "recording.rrd"
+        loggers = _recording(recording, recorder, made) if rerun else None
+        outcome = measure(chosen.spec, study_settings(chosen.spec), mode, loggers)
+        results, study = outcome.results, outcome.study
+        assert results is not None and study is not None
+        if outcome.metrics is not None:
+            drawer.submit(run_figures(study, results, out))  # drawn while the files are written
+        elif outcome.error is None:
+            drawer.submit(signal_figures(spec.name, results, out))
+        recorder.wait()  # a recording that failed stops the job before its other files
+        outcome.files += [results.save(out / "results.npz"), write_spec(out, chosen.spec, "run")]
+        outcome.files += [recording] if rerun else []
+        if outcome.metrics is not None:
+            notes = override_notes(spec.overrides, {chosen.name: chosen})
+            document = _metrics(spec.name, outcome, notes, variant)
+            outcome.files.append(write_json(out / "metrics.json", document))
+        outcome.files += drawer.drawn()
     if outcome.error is not None:
         raise SimulationError(outcome.error, results=results)
-    if outcome.metrics is not None and outcome.scan is not None:
-        notes = override_notes(spec.overrides, {chosen.name: chosen})
-        document = _metrics(spec.name, outcome, notes, variant)
-        outcome.files.append(write_json(out / "metrics.json", document))
-        outcome.files += run_figures(study, results, out)
-    else:
-        outcome.files += signal_figures(spec.name, results, out)
     if viewer:
-        _show(made[0], spawn, connect, out)
+        _show(made[0], spawn, connect, out)  # a RerunRecording, made here for the viewer
     return outcome
 
 
@@ -236,6 +223,19 @@ def compare_job(
     """`ltvff compare`: every variant checked first (check_run), then `out` (claim_folder),
     then each run and measured; spec.toml, comparison.json, .md and figures, with what each
     override was applied to."""
+    with Drawer() as drawer:  # its workers warm up while the variants are checked and run
+        return _compare(spec, out, drawer, mode, report, force)
+
+
+def _compare(
+    spec: Spec,
+    out: Path,
+    drawer: Drawer,
+    mode: str,
+    report: Callable[[str], None],
+    force: bool,
+) -> dict[str, Any]:
+    """compare_job's files and report, its figures drawn by `drawer`."""
     found = variants(spec)
     for variant in found.values():
         check_run(variant)
@@ -275,7 +275,7 @@ def compare_job(
     write_text_atomic(out / "comparison.md", table)
     report(table)
     runs = {name: o.results for name, o in done.items() if o.results is not None}
-    compare_figures(study_settings(spec), runs, first.scan, out)
+    drawer.draw(compare_figures(study_settings(spec), runs, first.scan, out))
     return document
 
 

@@ -10,6 +10,8 @@ outputs, so either drops into the same diagram:
     shape      deflection without the rigid motion at `display_points` points on [0, L]
 
 An r_p farther than 1e-12 L off the beam makes y NaN, which stops the run naming the port.
+The outputs besides y are computed only when a block reads them or the run logs them
+(optional_outputs).
 """
 
 from __future__ import annotations
@@ -73,6 +75,7 @@ class BeamBlock(ElasticBeamParams):
     )
     inputs = {"force": 1, "r_p": 1}
     feedthrough = {"y": ("r_p",), "y_sensors": (), "y_rb": (), "shape": ()}
+    optional_outputs = ("y_sensors", "y_rb", "shape")  # each computed only when read
 
     def check(self) -> None:
         sensors = self.sensors  # not empty: the parameter refuses an empty list

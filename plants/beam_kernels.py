@@ -82,9 +82,25 @@ def row_dot(rows: np.ndarray, m: int, x: np.ndarray, offset: int) -> float:
 
 @inline
 def rows_dot(rows: np.ndarray, x: np.ndarray, offset: int, bias: float, out: np.ndarray) -> None:
-    """out[m] = bias + rows[m] . x[offset:]: fixed output rows (sensors, display points)."""
-    for m in range(rows.shape[0]):
+    """out[m] = bias + rows[m] . x[offset:]: fixed output rows (sensors, display points), for
+    as many rows as `out` holds (none for an output nobody reads: Block.optional_outputs)."""
+    for m in range(out.shape[0]):
         out[m] = bias + row_dot(rows, m, x, offset)
+
+
+@inline
+def columns_dot(
+    columns: np.ndarray, x: np.ndarray, offset: int, bias: float, out: np.ndarray
+) -> None:
+    """out = bias + columns.T x[offset:] for as many outputs as `out` holds (as rows_dot):
+    the rows of many points kept as columns (n, points), so that the loop over the points
+    is the inner one, which LLVM vectorizes (measured: 23 instead of 60 ns for 21 points)."""
+    for m in range(out.shape[0]):
+        out[m] = bias
+    for i in range(columns.shape[0]):
+        weight = x[offset + i]
+        for m in range(out.shape[0]):
+            out[m] += columns[i, m] * weight
 
 
 @inline
@@ -96,6 +112,11 @@ def on_beam(r: float, length: float) -> float:
     return min(max(r, 0.0), length)
 
 
+# The largest beta_i L for which modal_compliance_dot takes one exponential per mode: e^(beta r)
+# stays far from overflow (e^709) and its weight H e^(-beta L) far from the subnormals.
+ONE_EXPONENTIAL_LIMIT = 300.0
+
+
 @inline
 def modal_compliance_dot(
     r: float,
@@ -103,17 +124,24 @@ def modal_compliance_dot(
     beta: np.ndarray,
     hyperbolic: np.ndarray,
     trigonometric: np.ndarray,
+    one_exponential: int,
     x: np.ndarray,
     offset: int,
 ) -> float:
     """sum_i c_i(r) x[offset + i] with the modal compliances
     c_i(r) = H_i (e^{beta_i (r - L)} + e^{-beta_i (r + L)}) + T_i cos(beta_i r):
     the overflow-free form of plants.modes (cosh(beta r)/cosh(beta L) without cosh); the
-    coefficients H_i, T_i come from plants.modes_blocks.compliance_coefficients.
+    coefficients come from plants.modes_blocks.compliance_coefficients. The first
+    `one_exponential` modes (beta_i L <= ONE_EXPONENTIAL_LIMIT) hold H_i e^{-beta_i L} in
+    `hyperbolic` and take one exponential, E = e^{beta_i r}: H_i e^{-beta_i L} (E + 1/E).
     """
     acc = 0.0
+    for i in range(one_exponential):
+        b = beta[i]
+        e = np.exp(b * r)
+        acc += (hyperbolic[i] * (e + 1.0 / e) + trigonometric[i] * np.cos(b * r)) * x[offset + i]
     below, above = r - length, -(r + length)
-    for i in range(beta.shape[0]):
+    for i in range(one_exponential, beta.shape[0]):
         b = beta[i]
         hyperbolic_part = hyperbolic[i] * (np.exp(b * below) + np.exp(b * above))
         acc += (hyperbolic_part + trigonometric[i] * np.cos(b * r)) * x[offset + i]
@@ -194,8 +222,9 @@ def windows_dot(
     bias: float,
     out: np.ndarray,
 ) -> None:
-    """out[m] = bias + window row m applied to the nodal values x[offset:]."""
-    for m in range(starts.shape[0]):
+    """out[m] = bias + window row m applied to the nodal values x[offset:], for as many rows
+    as `out` holds (as rows_dot)."""
+    for m in range(out.shape[0]):
         out[m] = bias + window_dot(starts, weights, m, x, offset)
 
 

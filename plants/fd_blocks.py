@@ -26,12 +26,14 @@ from typing import Any
 import numpy as np
 
 from blocks import BuildError, Param, kernel, register
+from blocks.kernels import assign
 from blocks.memory import FLOAT_BYTES, require
 from plants.beam_blocks import BeamBlock
 from plants.beam_kernels import (
     bank_arrays,
     bank_update,
     cn_substeps,
+    columns_dot,
     modal_hermite_dot,
     nodal_hermite,
     on_beam,
@@ -147,7 +149,7 @@ class FiniteDifferenceBeam(BeamBlock):
         zoh = fd_modal_zoh(self.beam_parameters(self.n_intervals), self.n_intervals, dt)
         nodes, shapes = zoh.modes.r, zoh.modes.shapes
         rows = {
-            f"{name}_rows": np.ascontiguousarray(hermite_rows(nodes, positions) @ shapes)
+            name: hermite_rows(nodes, positions) @ shapes
             for name, positions in self._output_positions().items()
         }
         return {
@@ -155,7 +157,8 @@ class FiniteDifferenceBeam(BeamBlock):
             **_grid(nodes),
             "values": np.ascontiguousarray(shapes),
             "slopes": np.ascontiguousarray(window_matmul(*as_windows(slope_rows(nodes)), shapes)),
-            **rows,
+            "sensor_rows": np.ascontiguousarray(rows["sensor"]),
+            "display_columns": np.ascontiguousarray(rows["display"].T),  # see columns_dot
         }
 
     def _implicit_arrays(self, dt: float) -> dict[str, np.ndarray]:
@@ -197,16 +200,16 @@ class FiniteDifferenceBeam(BeamBlock):
     def exact_output(t, p, x, u, y):
         r = on_beam(u.r_p[0], p.grid[1])
         y.y[0] = x[0] + modal_hermite_dot(r, p.nodes, p.grid[0], p.values, p.slopes, x, 2)
-        y.y_rb[0] = x[0]
+        assign(y.y_rb, x[0])  # the optional outputs (BeamBlock) by loops over their lengths
         rows_dot(p.sensor_rows, x, 2, x[0], y.y_sensors)
-        rows_dot(p.display_rows, x, 2, 0.0, y.shape)
+        columns_dot(p.display_columns, x, 2, 0.0, y.shape)
 
     @kernel
     def implicit_output(t, p, x, u, y):
         r = on_beam(u.r_p[0], p.grid[1])
         flexible = nodal_hermite(r, p.nodes, p.grid[0], p.slope_starts, p.slope_weights, x, 2)
         y.y[0] = x[0] + flexible
-        y.y_rb[0] = x[0]
+        assign(y.y_rb, x[0])
         windows_dot(p.sensor_starts, p.sensor_weights, x, 2, x[0], y.y_sensors)
         windows_dot(p.display_starts, p.display_weights, x, 2, 0.0, y.shape)
 

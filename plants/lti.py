@@ -9,13 +9,12 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import block_diag
-from scipy.signal import StateSpace
 
 from plants.modes import BeamModes, beam_modes
 from plants.parameters import BeamParameters
 
 if TYPE_CHECKING:
-    pass
+    from scipy.signal import StateSpace
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
@@ -55,6 +54,8 @@ def modal_state_space(
     params: BeamParameters, n_modes: int, r_p: float, sensors: Sequence[float] | None = None
 ) -> StateSpace:
     """Continuous LTI model from force u [N] to y(r_p) [m], then y at each sensor; r_p frozen."""
+    from scipy.signal import StateSpace  # here, not at import: it costs ~1 s of a process's start
+
     modes = beam_modes(params, n_modes)
     a, b = _state_matrices(params, modes)
     positions = np.concatenate([[r_p], np.asarray(() if sensors is None else sensors, dtype=float)])

@@ -11,18 +11,32 @@ from __future__ import annotations
 import numpy as np
 
 from blocks import Param, kernel, register
+from blocks.kernels import assign
 from plants.beam_blocks import BeamBlock
-from plants.beam_kernels import bank_arrays, bank_update, modal_compliance_dot, on_beam, rows_dot
+from plants.beam_kernels import (
+    ONE_EXPONENTIAL_LIMIT,
+    bank_arrays,
+    bank_update,
+    columns_dot,
+    modal_compliance_dot,
+    on_beam,
+    rows_dot,
+)
 from plants.modes import BeamModes
 from plants.zoh import oscillator_zoh, rigid_zoh
 
 
-def compliance_coefficients(modes: BeamModes) -> tuple[np.ndarray, np.ndarray]:
+def compliance_coefficients(modes: BeamModes) -> tuple[np.ndarray, np.ndarray, int]:
     """H_i, T_i of c_i(r) = H_i (e^{beta_i (r - L)} + e^{-beta_i (r + L)}) + T_i cos(beta_i r),
-    the overflow-free mode shapes of plants.modes scaled by phi_i(0) / omega_i^2."""
+    the overflow-free mode shapes of plants.modes scaled by phi_i(0) / omega_i^2, with
+    H_i e^{-beta_i L} instead of H_i for the modes of one exponential (the count returned
+    last; see plants.beam_kernels.modal_compliance_dot)."""
     x = modes.beta * modes.params.L
     gain = modes.k * modes.shape(0.0) / modes.omega**2
-    return gain / (1.0 + np.exp(-2.0 * x)), gain / np.cos(x)
+    hyperbolic = gain / (1.0 + np.exp(-2.0 * x))
+    one_exponential = int(np.count_nonzero(x <= ONE_EXPONENTIAL_LIMIT))
+    hyperbolic[:one_exponential] *= np.exp(-x[:one_exponential])
+    return hyperbolic, gain / np.cos(x), one_exponential
 
 
 @register
@@ -51,7 +65,7 @@ class ModalBeam(BeamBlock):
 
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
         modes = self.modes()
-        hyperbolic, trigonometric = compliance_coefficients(modes)
+        hyperbolic, trigonometric, one_exponential = compliance_coefficients(modes)
         return {
             **bank_arrays(
                 *oscillator_zoh(modes.omega, modes.zeta, modes.omega**2, dt),
@@ -61,18 +75,21 @@ class ModalBeam(BeamBlock):
             "beta": modes.beta,
             "hyperbolic": hyperbolic,
             "trigonometric": trigonometric,
+            "one_exponential": np.array([one_exponential], dtype=np.int64),
             "sensor_rows": np.ascontiguousarray(modes.compliance(self.sensors).T),
-            "display_rows": np.ascontiguousarray(modes.compliance(self.display_positions()).T),
+            "display_columns": np.ascontiguousarray(modes.compliance(self.display_positions())),
         }
 
     @kernel
     def output(t, p, x, u, y):
         length = p.length[0]
         r = on_beam(u.r_p[0], length)
-        flexible = modal_compliance_dot(r, length, p.beta, p.hyperbolic, p.trigonometric, x, 2)
+        flexible = modal_compliance_dot(
+            r, length, p.beta, p.hyperbolic, p.trigonometric, p.one_exponential[0], x, 2
+        )
         y.y[0] = x[0] + flexible
-        y.y_rb[0] = x[0]
+        assign(y.y_rb, x[0])  # the optional outputs (BeamBlock) by loops over their lengths
         rows_dot(p.sensor_rows, x, 2, x[0], y.y_sensors)
-        rows_dot(p.display_rows, x, 2, 0.0, y.shape)
+        columns_dot(p.display_columns, x, 2, 0.0, y.shape)
 
     update = staticmethod(bank_update)

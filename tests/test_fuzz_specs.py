@@ -162,7 +162,12 @@ def _short(data: dict[str, Any]) -> bool:
 @pytest.fixture(autouse=True)
 def _figures_not_rendered(monkeypatch: pytest.MonkeyPatch) -> None:
     """Figures are made but not rendered (4 s of matplotlib layout per run, nothing fuzzed)."""
-    monkeypatch.setattr(Figure, "savefig", lambda self, path, **options: Path(path).touch())
+
+    def touch(self: Figure, path: object, **options: object) -> None:
+        if isinstance(path, str | Path):
+            Path(path).touch()
+
+    monkeypatch.setattr(Figure, "savefig", touch)
 
 
 def test_the_unmutated_base_checks_and_runs(tmp_path, capsys) -> None:

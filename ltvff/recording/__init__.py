@@ -5,6 +5,6 @@ system.run(t_end=0.34, loggers=[recording])    # then: rerun out/paper/recording
 """
 
 from .beam import BeamPoints, BeamView
-from .logger import RerunRecording, check_display, viewer_url
+from .logger import RerunRecording, check_display, viewer_url, warm_up
 
-__all__ = ["BeamPoints", "BeamView", "RerunRecording", "check_display", "viewer_url"]
+__all__ = ["BeamPoints", "BeamView", "RerunRecording", "check_display", "viewer_url", "warm_up"]

@@ -59,6 +59,15 @@ def check_display() -> None:
         )
 
 
+def warm_up() -> None:
+    """Send a blueprint once, into memory: rerun's first use (~0.3 s) done before a recording
+    is asked for, by a process that will make one (ltvff.forked_logger)."""
+    stream = rr.RecordingStream("ltvff-warm-up")
+    stream.memory_recording()
+    stream.send_blueprint(rrb.Blueprint(rrb.TimeSeriesView()))
+    rr.disconnect(recording=stream)
+
+
 def _check_listening(url: str, key: str) -> None:
     """Refuse a viewer URL nothing listens at (a quick TCP connect, before rerun's gRPC client
     retries for seconds)."""

@@ -1,12 +1,15 @@
 """Where a sweep's runs execute: this process, a pool of local processes, or a Dask cluster.
 
 Each executor yields one row per run as the runs finish (in any order). A run whose worker
-dies is retried once on its own; if its worker dies again it is recorded as lost.
+dies is retried once on its own; if its worker dies again it is recorded as lost. Local
+workers take runs in batches of about BATCH_S of work, so that handing a run over costs little
+beside a run of a few milliseconds.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import multiprocessing
 import os
 import signal
@@ -14,7 +17,7 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Protocol
@@ -24,9 +27,12 @@ import threadpoolctl
 from blocks import BuildError
 
 from .plan import PlannedRun
+from .store import spec_digest
 from .worker import SweepBase, empty_row, run_one
 
 PARENT_CHECK_S = 0.5
+BATCH_S = 0.05  # of runs per task handed to a local worker, by the runs finished so far
+MAX_BATCH = 64
 LOST = "worker lost: its process died during this run (killed, out of memory or crashed)"
 
 
@@ -51,6 +57,17 @@ class InProcess:
 
 
 _WORKER_BASE: SweepBase | None = None
+_RESIDENT: dict[str, SweepBase] = {}  # a Dask worker's base of the sweep it runs
+
+
+def run_resident(base: SweepBase, run: PlannedRun) -> dict[str, Any]:
+    """run_one in the base this process already holds for the same sweep, with the systems it
+    built for earlier runs (each Dask task brings its own copy of the base)."""
+    key = f"{spec_digest(base.spec.data, base.mode)} {base.spec.overrides!r} {base.save_to}"
+    if key not in _RESIDENT:
+        _RESIDENT.clear()
+        _RESIDENT[key] = base
+    return run_one(_RESIDENT[key], run)
 
 
 def _exit_with_parent(parent: int) -> None:
@@ -70,9 +87,18 @@ def _start_worker(base: SweepBase) -> None:
     threadpoolctl.threadpool_limits(1)
 
 
-def _run_in_worker(run: PlannedRun) -> dict[str, Any]:
+def _run_in_worker(runs: list[PlannedRun]) -> list[dict[str, Any]]:
     assert _WORKER_BASE is not None
-    return run_one(_WORKER_BASE, run)
+    return [run_one(_WORKER_BASE, run) for run in runs]
+
+
+def batch_size(paces: Iterable[float]) -> int:
+    """Runs per task: about BATCH_S of work at the median of the seconds per run of recent
+    runs, `paces` (1 before any has finished)."""
+    times = sorted(pace for pace in paces if math.isfinite(pace))
+    if not times:
+        return 1
+    return max(1, min(MAX_BATCH, int(BATCH_S / max(times[len(times) // 2], 1e-6))))
 
 
 def _context() -> multiprocessing.context.BaseContext:
@@ -116,40 +142,47 @@ class Processes:
         suspects: deque[PlannedRun],
     ) -> Iterator[dict[str, Any]]:
         """Run until the queues are empty or the pool breaks (a worker died)."""
-        in_flight: dict[Future[dict[str, Any]], tuple[PlannedRun, bool]] = {}
+        in_flight: dict[Future[list[dict[str, Any]]], tuple[list[PlannedRun], bool]] = {}
+        paces: deque[float] = deque(maxlen=MAX_BATCH)  # total_s of the latest runs
         broken = False
         while in_flight or (not broken and (pending or suspects)):
             if not broken and not in_flight and suspects:  # a suspect runs on its own
-                broken = not self._submit(pool, suspects, in_flight, alone=True)
+                broken = not self._submit(pool, suspects, 1, in_flight, alone=True)
             while not broken and not suspects and pending and len(in_flight) < 2 * self.workers:
-                broken = not self._submit(pool, pending, in_flight, alone=False)
+                size = batch_size(paces)
+                broken = not self._submit(pool, pending, size, in_flight, alone=False)
             if not in_flight:
                 break
             done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
             for future in done:
-                run, alone = in_flight.pop(future)
+                runs, alone = in_flight.pop(future)
                 try:
-                    yield future.result()
+                    rows = future.result()
                 except BrokenProcessPool:
                     broken = True
                     if alone:
-                        yield empty_row(run, "lost", LOST)
+                        yield empty_row(runs[0], "lost", LOST)
                     else:
-                        suspects.append(run)
+                        suspects.extend(runs)
+                    continue
+                paces.extend(row["total_s"] for row in rows)
+                yield from rows
 
     @staticmethod
     def _submit(
         pool: ProcessPoolExecutor,
         queue: deque[PlannedRun],
-        in_flight: dict[Future[dict[str, Any]], tuple[PlannedRun, bool]],
+        size: int,
+        in_flight: dict[Future[list[dict[str, Any]]], tuple[list[PlannedRun], bool]],
         alone: bool,
     ) -> bool:
-        """Hand the next run of `queue` to the pool; False (run kept) if the pool has broken."""
-        run = queue.popleft()
+        """Hand the next `size` runs of `queue` to the pool as one task; False (runs kept) if
+        the pool has broken."""
+        runs = [queue.popleft() for _ in range(min(size, len(queue)))]
         try:
-            in_flight[pool.submit(_run_in_worker, run)] = (run, alone)
+            in_flight[pool.submit(_run_in_worker, runs)] = (runs, alone)
         except BrokenProcessPool:
-            queue.appendleft(run)
+            queue.extendleft(reversed(runs))
             return False
         return True
 
@@ -197,7 +230,7 @@ class Dask:
                 self.workers = max(len(client.scheduler_info().get("workers", {})), 1)
             # the base travels with each task (a few kB): scattered once, it would be lost
             # with the first worker that dies, and every run still to come with it
-            futures = {client.submit(run_one, base, run, pure=False): run for run in runs}
+            futures = {client.submit(run_resident, base, run, pure=False): run for run in runs}
             for future in as_completed(futures):
                 run = futures[future]
                 try:

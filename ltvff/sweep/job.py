@@ -158,8 +158,9 @@ def _bound(axis: RandomAxis, value: float) -> float | int:
 def _warm(base: SweepBase, plan: SweepPlan, runs: Sequence[PlannedRun]) -> None:
     """Build here one run of each variant and each combination of what decides its loop (the
     values of structural keys, the shapes of numeric ones: loop_signature), so that every loop
-    is compiled once, before the workers start (local workers are forked from this process;
-    Dask workers find it in the disk cache)."""
+    is compiled once, before the workers start (local workers are forked from this process,
+    with these systems to set the numbers of their runs in; Dask workers find the loops in the
+    disk cache)."""
     numeric = {
         variant: {k: numeric_key(base.variant(variant).spec, k) for k in plan.taken(variant)}
         for variant in plan.variants or (None,)
@@ -171,7 +172,7 @@ def _warm(base: SweepBase, plan: SweepPlan, runs: Sequence[PlannedRun]) -> None:
         first.setdefault((run.variant, *loop_signature(values, taken)), run)
     for run in first.values():
         with contextlib.suppress(Exception):  # it fails again in its worker, with its row
-            base.spec_for(run).build(base.mode)
+            base.system_for(run, base.spec_for(run))
 
 
 def run_sweep(

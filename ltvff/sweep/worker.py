@@ -1,9 +1,9 @@
-"""One run of a sweep, wherever it executes: the spec with the run's values set, built (the
-compiled loop is reused from the worker's previous runs), run and measured into one row."""
+"""One run of a sweep, wherever it executes: the spec with the run's values set, its system
+made (the worker's system of the same structure with the run's numbers set, System.with_values,
+or built), run and measured into one row."""
 
 from __future__ import annotations
 
-import copy
 import math
 import os
 import socket
@@ -13,13 +13,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from blocks import BuildError, LtvffError, Spec
+from blocks import BuildError, LtvffError, SimulationError, Spec, System
+from blocks.sampling import spec_samples
 from blocks.spec import set_dotted
-from ltvff.jobs import measure
-from ltvff.metrics import METRIC_KEYS
-from ltvff.settings import study_settings
+from ltvff.jobs import Outcome
+from ltvff.metrics import METRIC_KEYS, error_metrics
+from ltvff.settings import StudySettings, study_settings
+from ltvff.study import logged, resolve_study
 from ltvff.variants import Variant, base_variant, variants
 
+from .keys import loop_signature, numeric_key
 from .plan import PlannedRun
 
 TIMING_COLUMNS = ("build_s", "compile_s", "run_s", "total_s")
@@ -27,12 +30,15 @@ TIMING_COLUMNS = ("build_s", "compile_s", "run_s", "total_s")
 
 @dataclass
 class SweepBase:
-    """The spec a sweep varies, with its variants resolved once per worker."""
+    """The spec a sweep varies, with its variants resolved once per worker and the systems
+    the worker built, one per structure (the numbers of each run are set in them)."""
 
     spec: Spec
     mode: str = "compiled"
     save_to: Path | None = None  # a folder for each run's results.npz, when wanted
     _variants: dict[str | None, Variant] = field(default_factory=dict, repr=False)
+    _reusable: dict[str | None, dict[str, bool]] = field(default_factory=dict, repr=False)
+    _systems: dict[tuple[Any, ...], System] = field(default_factory=dict, repr=False)
 
     def variant(self, name: str | None) -> Variant:
         """Variant `name` (None: the spec itself), overrides applied where it takes them;
@@ -46,13 +52,45 @@ class SweepBase:
         return self._variants[name]
 
     def spec_for(self, run: PlannedRun) -> Spec:
-        """The run's spec: its variant (or the base) with the run's values set."""
+        """The run's spec: its variant (or the base) with the run's values set (the tables on
+        their way copied, the others shared with the variant's)."""
         base = self.variant(run.variant).spec
-        data = copy.deepcopy(base.data)
+        data = dict(base.data)
         for key, value in run.values.items():
+            _copy_along(data, key)
             set_dotted(data, key, value)
         overrides = (*base.overrides, *run.values.items())
         return Spec(data, base.source, base.extra_sections, overrides)
+
+    def system_for(self, run: PlannedRun, spec: Spec) -> System:
+        """The system of `spec`, the run's: the worker's system of the same structure with the
+        run's numbers set (System.with_values: no rebuild, no recompile), else built, and kept
+        for the next runs of its structure."""
+        numbers, structure = self._split(run)
+        built = self._systems.get(structure)
+        if built is not None:
+            try:
+                return built.with_values(numbers, spec.data)
+            except LtvffError:
+                pass  # the build says what is wrong with these values, as it would anyway
+        system = spec.build(mode=self.mode)
+        self._systems.setdefault(structure, system)
+        return system
+
+    def _split(self, run: PlannedRun) -> tuple[dict[str, Any], tuple[Any, ...]]:
+        """The run's values that System.with_values sets ('block.param': a number of a top-level
+        block that sizes nothing), and what else decides its system: the variant, the keys,
+        the other values (the shapes of the numbers; the study's settings do not count)."""
+        if run.variant not in self._reusable:
+            spec = self.variant(run.variant).spec
+            self._reusable[run.variant] = {
+                key: key.count(".") == 2 and key.startswith("blocks.") and numeric_key(spec, key)
+                for key in run.values
+            }
+        reusable = self._reusable[run.variant]
+        numbers = {k.partition(".")[2]: v for k, v in run.values.items() if reusable.get(k)}
+        same = {k: bool(reusable.get(k)) or k.startswith("study.") for k in run.values}
+        return numbers, (run.variant, tuple(run.values), loop_signature(run.values, same))
 
     def __getstate__(self) -> dict[str, Any]:
         # workers resolve the variants themselves
@@ -60,6 +98,18 @@ class SweepBase:
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__init__(**state)  # type: ignore[misc]
+
+
+def _copy_along(data: dict[str, Any], key: str) -> None:
+    """Replace the tables on the way to dotted `key` in `data` by copies (set_dotted says
+    what is missing)."""
+    node = data
+    for part in key.split(".")[:-1]:
+        table = node.get(part)
+        if not isinstance(table, dict):
+            return
+        node[part] = dict(table)
+        node = node[part]
 
 
 def worker_name() -> str:
@@ -99,7 +149,8 @@ def run_one(base: SweepBase, run: PlannedRun) -> dict[str, Any]:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             spec = base.spec_for(run)
-            outcome = measure(spec, study_settings(spec), base.mode)
+            samples = spec_samples(spec.sim())
+            outcome = measured(base.system_for(run, spec), study_settings(spec), samples)
     except LtvffError as exc:
         row = empty_row(run, "failed", str(exc))
     except Exception as exc:  # a bug in a block: recorded in the row, the sweep goes on
@@ -119,3 +170,19 @@ def run_one(base: SweepBase, run: PlannedRun) -> dict[str, Any]:
     row["warnings"] = "; ".join(dict.fromkeys(str(w.message) for w in caught))
     row["total_s"] = time.perf_counter() - started
     return row
+
+
+def measured(system: System, settings: StudySettings, samples: int) -> Outcome:
+    """A run of `samples` of a built system, measured by its study (as ltvff.jobs.measure
+    measures a spec it builds); a numerical stop is an outcome, not an exception."""
+    study = resolve_study(settings, system)
+    outcome = Outcome(system=system, study=study)
+    try:
+        outcome.results = system.run(samples=samples, progress=False)
+    except SimulationError as exc:
+        outcome.results, outcome.error = exc.results, str(exc)
+        return outcome
+    if study.scan is not None:
+        error = logged(outcome.results, study.error, "study.error")
+        outcome.metrics = error_metrics(outcome.results.t, error, study.scan, study.window)
+    return outcome

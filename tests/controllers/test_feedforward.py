@@ -31,7 +31,7 @@ from controllers.feedforward import (
 from controllers.ltv import COMPLIANCE_INVERSE, RESONANT, RESONANT_PRINTED_K1, LTVInverse
 from controllers.poi import OMEGA, R0, compliance_in_time, poi_cosine, poi_cosine_array
 from controllers.poi import poi_position as default_poi
-from controllers.setpoint import phase_state
+from controllers.setpoint import phase_acceleration_in, phase_row, phase_state, phase_state_in
 from plants.compliance import compliance_model
 from plants.modes import beam_modes
 from plants.parameters import BeamParameters
@@ -99,6 +99,21 @@ def test_phase_state_matches_the_setpoint_evaluator() -> None:
 
     t = np.concatenate([np.linspace(-0.01, 0.35, 3601), TABLE[0]])
     np.testing.assert_allclose(reference(t), evaluate_phase(t, *TABLE), rtol=1e-13, atol=1e-13)
+
+
+def test_phase_row_from_any_row_is_the_bisection() -> None:
+    """phase_row finds the row bisection finds from any row it starts at (repeated start times
+    too, and times off the table), and there phase_state_in and phase_acceleration_in give
+    phase_state bit for bit: kernels may keep the row found last."""
+    times = np.array([0.0, 1.0, 1.0, 2.0, 3.0, 3.0, 3.0, 4.0])
+    for t in [-1.0, *np.linspace(-0.5, 4.5, 41), *times, 5.0]:
+        clipped = min(max(t, times[0]), times[-1])
+        row = np.searchsorted(times, clipped, side="right") - 1
+        assert {phase_row(t, times, start) for start in range(-1, times.size + 2)} == {row}
+    for t in np.concatenate([np.linspace(-0.01, 0.35, 721), TABLE[0]]):
+        row = phase_row(t, TABLE[0], 0)
+        assert phase_state_in(t, *TABLE, row) == phase_state(t, *TABLE)
+        assert phase_acceleration_in(t, *TABLE, row) == phase_state(t, *TABLE)[2]
 
 
 def test_poi_cosine_and_its_derivatives() -> None:

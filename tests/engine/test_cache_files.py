@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import errno
 import os
+import subprocess
+import sys
 import warnings
 from pathlib import Path
 
@@ -97,7 +99,7 @@ def test_a_damaged_file_warns_once_recompiles_and_is_replaced(
     monkeypatch.setenv(CACHE_ENV, str(folder))
     for path, data in good.items():
         path.write_bytes(data)
-    (target,) = [path for path in good if path.suffix == suffix]
+    (target,) = [p for p in good if p.suffix == suffix and p.name.startswith("ltvff_loop")]
     target.write_bytes(DAMAGES[damage](good[target]))
     with warnings.catch_warnings(record=True) as record:
         warnings.simplefilter("always")
@@ -214,3 +216,56 @@ def test_check_never_writes_the_cache(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache"))
     assert main(["check", str(tmp_path / "spec.toml")]) == 0
     assert not (tmp_path / "cache").exists()
+
+
+BUILD_IN_A_NEW_PROCESS = """
+from tests.engine.test_cache_files import build_and_check
+build_and_check()
+"""
+
+
+def build_in_a_new_process(folder: Path) -> str:
+    """Build and check the ramp times three in a fresh interpreter; its stderr."""
+    root = Path(__file__).resolve().parents[2]
+    done = subprocess.run(
+        [sys.executable, "-W", "always", "-c", BUILD_IN_A_NEW_PROCESS],
+        capture_output=True,
+        text=True,
+        cwd=root,
+        env={**os.environ, "PYTHONPATH": str(root), CACHE_ENV: str(folder)},
+    )
+    assert done.returncode == 0, done.stderr
+    return done.stderr
+
+
+def test_a_damaged_kernel_file_warns_recompiles_and_is_replaced(tmp_path):
+    """A new process compiling a loop reads its kernels' files (this one compiled them)."""
+    folder = tmp_path / "cache"
+    build_in_a_new_process(folder)
+    (index,) = (folder / "kernels").glob("*Gain.output*.nbi")
+    index.write_bytes(b"\x80\x04\xff garbage \x00" * 64)
+    for loop_file in folder.rglob("ltvff_loop_*"):
+        loop_file.unlink()
+    err = build_in_a_new_process(folder)
+    assert "ltvff cache: damaged numba cache" in err and index.name.split(".nbi")[0] in err
+    for loop_file in folder.rglob("ltvff_loop_*"):
+        loop_file.unlink()
+    assert "ltvff cache" not in build_in_a_new_process(folder)
+
+
+def test_the_cli_says_when_it_compiles_and_not_when_it_loads(tmp_path, monkeypatch, capsys):
+    (tmp_path / "spec.toml").write_text(SPEC)
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache"))
+    monkeypatch.setattr(loop_cache, "compile_notice", loop_cache.print_notice)
+
+    def run(out: str) -> str:
+        args = ["run", str(tmp_path / "spec.toml"), "--out", str(tmp_path / out), "--no-rerun"]
+        assert main(args) == 0
+        return capsys.readouterr().err
+
+    assert run("first") == (
+        f"ltvff: compiling the loop of diagram 'spec' (2 blocks); cached in {tmp_path / 'cache'} "
+        "for the next runs\n"
+    )
+    loop_cache._LOADED.clear()  # as a new process: the loop is on disk
+    assert run("second") == ""

@@ -30,17 +30,19 @@ RNG = np.random.default_rng(7)
 
 @pytest.mark.parametrize("n_modes", [5, 300], ids=["5 modes", "300 modes (beta L > 710)"])
 def test_modal_compliance_matches_plants_modes(n_modes: int) -> None:
-    """sum_i c_i(r) e_i picks c_i(r) of plants.modes, also where cosh(beta L) overflows."""
+    """sum_i c_i(r) e_i picks c_i(r) of plants.modes, also where cosh(beta L) overflows: one
+    exponential per mode up to beta L = ONE_EXPONENTIAL_LIMIT, two beyond."""
     modes = beam_modes(PARAMS, n_modes)
-    hyperbolic, trigonometric = compliance_coefficients(modes)
+    hyperbolic, trigonometric, one = compliance_coefficients(modes)
+    assert one == min(n_modes, np.count_nonzero(modes.beta * PARAMS.L <= 300.0))
     r = np.linspace(0.0, PARAMS.L, 13)
     expected = modes.compliance(r)
     x = np.zeros(n_modes + 3)
-    for i in (0, 1, n_modes - 1):
+    for i in sorted({0, 1, one - 1, one, n_modes - 1} - {n_modes}):
         x[:] = 0.0
         x[3 + i] = 1.0
         got = [
-            bk.modal_compliance_dot(ri, PARAMS.L, modes.beta, hyperbolic, trigonometric, x, 3)
+            bk.modal_compliance_dot(ri, PARAMS.L, modes.beta, hyperbolic, trigonometric, one, x, 3)
             for ri in r
         ]
         scale = np.abs(expected[i]).max()

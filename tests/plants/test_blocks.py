@@ -14,6 +14,7 @@ from scipy.integrate import solve_ivp
 from scipy.signal import cont2discrete, dlsim
 
 from blocks import BuildError, Diagram, Results, SimulationError, Simulator, System, parse_spec
+from blocks.codegen import skipped_outputs
 from blocks.flatten import flatten
 from blocks.schedule import output_calls
 from plants import fd
@@ -87,6 +88,22 @@ def deflections(results: Results) -> np.ndarray:
 def relative_errors(got: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """Max |got - reference| per column over the max |reference| of that column."""
     return np.abs(got - reference).max(axis=0) / np.abs(reference).max(axis=0)
+
+
+@pytest.mark.parametrize("plant", PLANTS)
+def test_outputs_nobody_reads_are_not_computed_and_change_nothing(
+    systems: dict[str, System], plant: str
+) -> None:
+    """Logging y alone, the sensors, rigid body and shape are skipped (optional outputs) and y
+    is the same to the last bit."""
+    full = systems[plant]
+    alone = diagram(full.layout.flat.blocks["plant"]).build(TS, log=["plant.y"])
+    y = alone.signals["plant.y"]
+    skipped = skipped_outputs(alone.layout.block_layouts, [(y.start, y.stop)])
+    assert skipped == {"plant.y_sensors", "plant.y_rb", "plant.shape"}
+    np.testing.assert_array_equal(
+        run(alone, SMOOTH, MOVING)["plant.y"], run(full, SMOOTH, MOVING)["plant.y"]
+    )
 
 
 def test_ports_feedthrough_and_states() -> None:

@@ -11,8 +11,9 @@ import pytest
 from matplotlib.figure import Figure
 
 from blocks import Results
-from ltvff import figures
+from ltvff import drawing, figures
 from ltvff.cli import EXIT_OK, main
+from ltvff.drawing import FigureTask
 from ltvff.scenario import load_scenario, packaged_scenario
 from ltvff.settings import StudySettings, paper_study
 from ltvff.sweep.figures import axis_units, sweep_figure
@@ -131,15 +132,16 @@ def test_logged_signals_draws_a_panel_per_signal() -> None:
 
 @pytest.fixture
 def saved(monkeypatch: pytest.MonkeyPatch) -> dict[str, Figure]:
-    """The figures a job saves, by file name (still written)."""
+    """The figures a job draws, by file name (still written; drawn in this process)."""
     found: dict[str, Figure] = {}
-    save = figures.save
+    figure_of = figures.figure_of
+    monkeypatch.setattr(drawing, "PROCESSES", 0)
 
-    def keep(figure: Figure, path: Path) -> Path:
-        found[path.name] = figure
-        return save(figure, path)
+    def keep(task: FigureTask) -> Figure:
+        found[task.path.name] = figure_of(task)
+        return found[task.path.name]
 
-    monkeypatch.setattr(figures, "save", keep)
+    monkeypatch.setattr(figures, "figure_of", keep)
     return found
 
 

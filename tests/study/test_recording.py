@@ -16,7 +16,7 @@ import pytest
 import rerun as rr
 
 from blocks import Diagram, LtvffError, Results, SimulationError, System
-from ltvff.jobs import _recording
+from ltvff.job_recording import recording_factory
 from ltvff.recording import BeamPoints, BeamView, RerunRecording
 from ltvff.scenario import load_scenario
 from ltvff.settings import study_settings
@@ -353,8 +353,8 @@ def paper(tmp_path_factory) -> tuple[Results, Recorded, Recorded]:
     spec = load_scenario()
     system = spec.build()
     path = tmp_path_factory.mktemp("paper") / "recording.rrd"
-    loggers = _recording(path, [])(resolve_study(study_settings(spec), system))
-    results = system.run(t_end=spec.sim()["t_end"], loggers=loggers, progress=False)
+    recording = recording_factory(path, resolve_study(study_settings(spec), system))()
+    results = system.run(t_end=spec.sim()["t_end"], loggers=[recording], progress=False)
     return results, read_rrd(path), read_rrd(path, blueprint=True)
 
 

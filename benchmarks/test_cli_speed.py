@@ -1,0 +1,90 @@
+"""The command line as a user waits for it: `ltvff run` of the paper scenario (figures and
+recording), `ltvff run --no-rerun` and `ltvff compare` (7 variants), each a subprocess on a warm
+cache, against the floor of every Python command here: `python -c "import numpy"`; and for
+reference `ltvff run` with its figures and recording made in its own process (no forks).
+
+    pytest benchmarks/test_cli_speed.py -q -s      # ~4 min on 2 cores
+
+Each row's time is the fastest of ROUNDS (the rows interleaved round by round, so that a busy
+moment of the machine weighs on all of them), as seconds and as a ratio to the floor;
+issue 12's targets are in seconds on the 2-core machine of the README.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from ltvff.metrics import write_json
+
+RESULTS = "benchmarks/results/cli_speed.json"
+ROUNDS = 5
+LTVFF = (sys.executable, "-m", "ltvff.cli")
+ONE_PROCESS = (  # ltvff with its figures and recording made in its own process, for reference
+    sys.executable,
+    "-c",
+    "import sys, ltvff.forking; ltvff.forking.FORKS = False; "
+    "from ltvff.cli import main; sys.exit(main(sys.argv[1:]))",
+)
+ROWS = {
+    "floor": ((sys.executable, "-c", "import numpy"), None),
+    "run": ((*LTVFF, "run", "--force", "--out"), 1.5),
+    "run_no_rerun": ((*LTVFF, "run", "--no-rerun", "--force", "--out"), 1.2),
+    "compare": ((*LTVFF, "compare", "--force", "--out"), 2.0),
+    "run_in_one_process": ((*ONE_PROCESS, "run", "--force", "--out"), None),
+}
+
+
+def _command(row: str, out: Path) -> list[str]:
+    command, _ = ROWS[row]
+    return [*command, str(out / row)] if row != "floor" else list(command)
+
+
+def _seconds(row: str, out: Path) -> float:
+    """Wall time of one subprocess of the row (its output discarded, its exit code checked)."""
+    started = time.perf_counter()
+    subprocess.run(_command(row, out), check=True, capture_output=True)
+    return time.perf_counter() - started
+
+
+@pytest.fixture(scope="module")
+def out() -> Any:
+    with tempfile.TemporaryDirectory(prefix="ltvff-cli-bench-") as folder:
+        for row in ROWS:  # the loops compiled and cached, the folders claimed: a warm start
+            _seconds(row, Path(folder))
+        yield Path(folder)
+
+
+@pytest.mark.parametrize("row", list(ROWS))
+def test_cli_row(benchmark: Any, out: Path, row: str) -> None:
+    benchmark.group = "ltvff commands, warm cache"
+    benchmark.pedantic(lambda: _seconds(row, out), rounds=3)
+
+
+def test_report_cli_speed(
+    request: pytest.FixtureRequest, out: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The fastest of ROUNDS of each row, its ratio to the floor and its target, into results/."""
+    times: dict[str, list[float]] = {row: [] for row in ROWS}
+    for _ in range(ROUNDS):
+        for row in ROWS:
+            times[row].append(_seconds(row, out))
+    floor = min(times["floor"])
+    numbers: dict[str, Any] = {"rounds": ROUNDS, "floor_s": floor}
+    for row, (_, target) in ROWS.items():
+        if row == "floor":
+            continue
+        best = min(times[row])
+        numbers[row] = {"s": best, "slowest_s": max(times[row]), "ratio_to_floor": best / floor}
+        if target is not None:
+            numbers[row] |= {"target_s": target, "meets_target": best <= target}
+    write_json(request.config.rootpath / RESULTS, numbers)
+    with capsys.disabled():
+        print("\nltvff commands, warm cache:", json.dumps(numbers))

@@ -1,0 +1,213 @@
+"""Figures drawn in a worker process, in parallel with the job that asks for them.
+
+A job knows its figures only once it has run, but drawing them (matplotlib's import, text
+layout, PNG encoding) costs more than the run: so a `Drawer` starts its worker when the job
+starts, the worker imports and warms up matplotlib while the job checks, builds and runs, and
+then draws the job's `FigureTask`s (a drawing function of ltvff.figures by name, its arrays and
+text, its file) in up to `processes` processes forked from it, warm. Each figure is drawn
+into a temporary file beside its own, which the job moves into place once it has them all: a
+job that fails first leaves none of them. The job's own process never imports matplotlib.
+The worker is forked on Linux (it starts at once with the parent's modules); elsewhere, and
+with `processes=0`, the figures are drawn in the job's process.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import os
+import signal
+from collections.abc import Sequence
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from multiprocessing.process import BaseProcess
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from blocks.files import publish, temporary_beside
+from ltvff import forking
+
+PROCESSES = 2  # drawing side by side, at most; no more than the cores
+
+Answer = tuple[bool, Any]  # (True, None) or (False, the exception raised)
+
+
+@dataclass(frozen=True)
+class FigureTask:
+    """One figure to draw: the name of its drawing function in ltvff.figures, the arguments
+    (arrays, numbers and text: a task crosses to a worker process) and the PNG file."""
+
+    drawing: str
+    args: tuple[Any, ...]
+    path: Path
+
+
+Drawing = tuple[FigureTask, Path]  # a task and the temporary file it is drawn into
+_COPIES: set[int] = set()  # in a worker: the processes it forked that are drawing
+
+
+def _draw(task: FigureTask, tmp: Path) -> Answer:
+    """Draw the task's figure into `tmp`; an error writing it names the figure's file."""
+    from ltvff import figures
+
+    try:
+        figures.draw(task, tmp)
+    except OSError as exc:
+        return False, _naming(exc, task.path)
+    except Exception as exc:
+        return False, exc
+    return True, None
+
+
+def _naming(exc: OSError, path: Path) -> OSError:
+    """The same error about the figure's file, not its temporary."""
+    return OSError(exc.errno, exc.strerror or str(exc), str(path))
+
+
+def _shares(drawings: Sequence[Drawing], processes: int) -> list[list[int]]:
+    """The drawings (indices) each process draws: the costliest first, each to the process
+    with the least to draw so far (ltvff.figures.COSTS)."""
+    from ltvff.figures import COSTS
+
+    cost = [COSTS[task.drawing] for task, _ in drawings]
+    shares: list[list[int]] = [[] for _ in range(processes)]
+    loads = [0.0] * processes
+    for i in sorted(range(len(drawings)), key=lambda i: -cost[i]):
+        least = loads.index(min(loads))
+        shares[least].append(i)
+        loads[least] += cost[i]
+    return shares
+
+
+def _draw_side_by_side(drawings: Sequence[Drawing], processes: int) -> list[Answer]:
+    """Every drawing's answer, the drawings shared between this process and processes - 1
+    forked from it (each a copy of this warm process)."""
+    shares = _shares(drawings, processes)
+    forked = []
+    for share in shares[1:]:
+        if not share:
+            continue
+        reader, writer = multiprocessing.Pipe(duplex=False)
+        pid = forking.fork()
+        if pid == 0:  # the copy: draw its share, answer, and leave without any clean-up
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            try:
+                writer.send([_draw(*drawings[i]) for i in share])
+            finally:
+                os._exit(0)
+        _COPIES.add(pid)
+        writer.close()
+        forked.append((pid, reader, share))
+    answers = {i: _draw(*drawings[i]) for i in shares[0]}
+    for pid, reader, share in forked:
+        try:
+            answers.update(zip(share, reader.recv(), strict=True))
+        except EOFError:
+            died = RuntimeError("a figure-drawing process ended unexpectedly")
+            answers.update(dict.fromkeys(share, (False, died)))
+        os.waitpid(pid, 0)
+        _COPIES.discard(pid)
+    return [answers[i] for i in range(len(drawings))]
+
+
+def _stop(*_: object) -> None:
+    """The worker told to stop: its copies first, so that none writes a file after it."""
+    for pid in _COPIES:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+    os._exit(1)
+
+
+def _serve(connection: Connection, parent_end: Connection, processes: int) -> None:
+    """The worker: warm up matplotlib, then answer each list of drawings received until EOF."""
+    parent_end.close()  # so that a parent that dies ends this worker (EOF), not strands it
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    signal.signal(signal.SIGTERM, _stop)
+    from ltvff import figures
+
+    figures.warm_up()
+    while True:
+        try:
+            drawings = connection.recv()
+        except EOFError:
+            return
+        connection.send(_draw_side_by_side(drawings, processes))
+
+
+class Drawer:
+    """Draws figure tasks in `processes` processes side by side (default PROCESSES, at most one
+    per core; 0: in this process), of a worker started now. A context manager: leaving it
+    stops the worker."""
+
+    def __init__(self, processes: int | None = None) -> None:
+        wanted = PROCESSES if processes is None else processes
+        count = min(wanted, os.cpu_count() or 1) if forking.FORKS else 0
+        self._worker: BaseProcess | None = None
+        self._drawings: list[Drawing] = []
+        if count > 0:
+            self._worker, self._connection = forking.start(_serve, count, daemon=True)
+
+    def submit(self, tasks: Sequence[FigureTask]) -> None:
+        """Start drawing the tasks (in this process: when drawn() is called); one submit()
+        at a time."""
+        assert not self._drawings, "drawn() takes the figures of the last submit() first"
+        for task in tasks:
+            self._drawings.append((task, temporary_beside(task.path, suffix=".png")))
+        if self._worker is not None and self._drawings:
+            try:
+                self._connection.send(self._drawings)
+            except OSError:  # the worker is gone (killed, or failed to start): draw here
+                self._worker = None
+
+    def drawn(self) -> list[Path]:
+        """The files of the tasks submitted, in task order, moved into place once all are
+        drawn; else the first error of a drawing, raised once the others are drawn."""
+        if not self._drawings:
+            return []
+        if self._worker is None:
+            answers = [_draw(task, tmp) for task, tmp in self._drawings]
+        else:
+            try:
+                answers = self._connection.recv()
+            except (EOFError, OSError):  # the worker died while drawing: draw them here
+                self._worker = None
+                answers = [_draw(task, tmp) for task, tmp in self._drawings]
+        for ok, error in answers:
+            if not ok:
+                raise error
+        for task, tmp in self._drawings:
+            try:
+                publish(tmp, task.path)
+            except OSError as exc:
+                raise _naming(exc, task.path) from None
+        drawings, self._drawings = self._drawings, []
+        return [task.path for task, _ in drawings]
+
+    def draw(self, tasks: Sequence[FigureTask]) -> list[Path]:
+        """submit() the tasks and wait until they are drawn()."""
+        self.submit(tasks)
+        return self.drawn()
+
+    def close(self) -> None:
+        """Stop the worker (idle once drawn() has returned: no figure is cut short) and remove
+        the temporary files of figures not moved into place."""
+        worker, self._worker = self._worker, None
+        if worker is not None:
+            self._connection.close()
+            worker.terminate()
+            worker.join()
+        drawings, self._drawings = self._drawings, []
+        for _, tmp in drawings:
+            tmp.unlink(missing_ok=True)
+
+    def __enter__(self) -> Drawer:
+        return self
+
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        error: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self.close()

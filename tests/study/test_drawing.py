@@ -1,0 +1,157 @@
+"""The work a job hands to other processes: figures drawn by a Drawer's worker exactly as in
+the job's process, errors raised in the job, a recording made in a forked process, and a job
+process that never imports matplotlib or rerun (nor scipy.signal when no block needs it)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from blocks import Diagram, LtvffError, System
+from ltvff.bode import bode_response
+from ltvff.drawing import Drawer, FigureTask
+from ltvff.forked_logger import LoggerProcess
+from plants.modes_blocks import ModalBeam
+
+T = np.linspace(0.0, 0.3, 3001)
+SCAN = (0.1, 0.2)
+
+
+def _tasks(out: Path) -> list[FigureTask]:
+    error = 1e-9 * np.sin(40 * T)
+    reference = np.column_stack([np.sin(k + T) for k in range(5)])
+    bode = bode_response(ModalBeam(n_modes=3), (0.0, 0.2), 1e-4)
+    return [
+        FigureTask(
+            "tracking_error", (T, {"run": error}, SCAN, "Tracking error", "e"), out / "a.png"
+        ),
+        FigureTask("setpoint", (T, reference, SCAN, "setpoint"), out / "b.png"),
+        FigureTask("bode", (bode, "plant"), out / "c.png"),
+    ]
+
+
+def test_workers_draw_the_figures_this_process_draws(tmp_path: Path) -> None:
+    here, there = tmp_path / "here", tmp_path / "there"
+    here.mkdir()
+    there.mkdir()
+    with Drawer(processes=0) as drawer:
+        assert drawer.draw(_tasks(here)) == [task.path for task in _tasks(here)]
+    with Drawer(processes=2) as drawer:
+        assert drawer.draw(_tasks(there)) == [task.path for task in _tasks(there)]
+    for name in ("a.png", "b.png", "c.png"):
+        assert (here / name).read_bytes() == (there / name).read_bytes(), name
+
+
+@pytest.mark.parametrize("processes", [0, 2])
+def test_a_figure_that_cannot_be_written_is_an_error_naming_it(
+    tmp_path: Path, processes: int
+) -> None:
+    taken = tmp_path / "b.png"
+    taken.mkdir()  # a folder where a figure goes
+    with Drawer(processes) as drawer, pytest.raises(OSError) as info:
+        drawer.draw(_tasks(tmp_path))
+    assert info.value.filename == str(taken)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "b.png"]  # no temporary left
+
+
+@pytest.mark.parametrize("processes", [0, 2])
+def test_a_figure_that_fails_leaves_none_of_the_jobs_figures(
+    tmp_path: Path, processes: int
+) -> None:
+    tasks = _tasks(tmp_path)
+    tasks[1] = FigureTask("setpoint", (T, np.zeros((2, 5)), SCAN, "x"), tmp_path / "b.png")
+    with Drawer(processes) as drawer, pytest.raises(ValueError):
+        drawer.draw(tasks)  # 2 rows of values for 3001 times
+    assert list(tmp_path.iterdir()) == []
+
+
+class ChunkFile:
+    """A logger that writes what it was handed to a JSON file, or fails where told."""
+
+    def __init__(self, path: Path, fail: str | None = None) -> None:
+        self.path, self.fail, self.seen = path, fail, {"samples": 0, "chunks": []}
+
+    def start(self, system: System, samples: int) -> None:
+        if self.fail == "start":
+            raise LtvffError("refused at start", "titles")
+        self.seen["samples"] = samples
+        self.seen["logged"] = list(system.logged)
+
+    def chunk(self, t: np.ndarray, signals: dict[str, np.ndarray]) -> None:
+        self.seen["chunks"].append([float(t[0]), len(t), float(signals["src.y"].sum())])
+
+    def finish(self) -> None:
+        self.path.write_text(json.dumps(self.seen))
+
+
+@pytest.fixture(scope="module")
+def sines() -> System:
+    d = Diagram("sines")
+    d.add("src", "sine", amplitude=1.0, frequency_hz=3.0)
+    d.add("g", "gain", gain=2.0)
+    d.connect("src.y", "g.u")
+    return d.build(Ts=1e-3)
+
+
+def _warm() -> None:
+    """A warm-up that takes a while: chunks come before the logger is made."""
+    time.sleep(0.5)
+
+
+def test_a_logger_process_gets_the_system_and_every_chunk(sines: System, tmp_path: Path) -> None:
+    forked, inline = tmp_path / "forked.json", tmp_path / "inline.json"
+    with LoggerProcess(_warm) as process:
+        logger = process.logger(partial(ChunkFile, forked))
+        results = sines.run(samples=10_000, loggers=[logger, ChunkFile(inline)], progress=False)
+        process.wait()
+    assert results.samples == 10_000
+    assert json.loads(forked.read_text()) == json.loads(inline.read_text())
+    assert len(json.loads(forked.read_text())["chunks"]) == 3
+
+
+@pytest.mark.parametrize("warm_up", [_warm, None])  # in a process, and in this one
+def test_a_loggers_error_is_raised_by_wait(sines: System, tmp_path: Path, warm_up) -> None:
+    with LoggerProcess(warm_up) as process, pytest.raises(LtvffError, match="at start") as info:
+        logger = process.logger(partial(ChunkFile, tmp_path / "x.json", fail="start"))
+        sines.run(samples=100, loggers=[logger], progress=False)
+        process.wait()
+    assert info.value.key == "titles"
+
+
+def _modules_after(args: list[str]) -> set[str]:
+    """The top modules a fresh process has imported after `ltvff ARGS` (its files written)."""
+    script = (
+        "import sys; from ltvff.cli import main; code = main(sys.argv[1:]); "
+        "print(sorted(sys.modules)); sys.exit(code)"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script, *args], capture_output=True, text=True, check=True
+    )
+    return set(eval(done.stdout.splitlines()[-1]))
+
+
+def test_a_run_leaves_matplotlib_and_rerun_to_other_processes(tmp_path: Path) -> None:
+    short = ["--set", "blocks.setpoint.distance=0.01", "--set", "sim.t_end=0.15"]
+    modules = _modules_after(["run", *short, "--out", str(tmp_path)])
+    assert not {m for m in modules if m.split(".")[0] in ("matplotlib", "rerun")}
+    for name in ("recording.rrd", "error.png", "fig7_setpoint.png", "bode.png"):
+        assert (tmp_path / name).stat().st_size > 0, name
+
+
+def test_scipy_signal_is_imported_only_by_a_block_that_needs_it(tmp_path: Path) -> None:
+    spec = tmp_path / "sines.toml"
+    spec.write_text(
+        'connect = ["src.y -> g.u"]\n'
+        '[sim]\nname = "sines"\nTs = 1e-3\nt_end = 0.1\nlog = ["g.y"]\n'
+        '[blocks.src]\ntype = "sine"\n[blocks.g]\ntype = "gain"\ngain = 2.0\n'
+    )
+    modules = _modules_after(["run", str(spec), "--no-rerun", "--out", str(tmp_path / "out")])
+    assert "scipy.signal" not in modules and "matplotlib" not in modules
+    assert (tmp_path / "out" / "signals.png").stat().st_size > 0
