@@ -31,7 +31,7 @@ import numpy as np
 
 from . import sampling
 from .block import Block
-from .codegen import generate_source
+from .codegen import generate_source, skipped_outputs
 from .errors import BuildError, LtvffError, SimulationError
 from .flatten import flatten
 from .layout import (
@@ -123,6 +123,7 @@ class System:
             self.layout.x0.shape[0],
             logged,
         )
+        self.skipped: frozenset[str] = skipped_outputs(self.layout.block_layouts, logged)
         self.loop, self.digest, self.loop_reused = load_loop(
             self.source, self.layout.block_layouts, mode == "python", self.name
         )
@@ -133,6 +134,12 @@ class System:
             compiling = time.perf_counter()
             self.simulator().advance(0)
             self.compile_s = time.perf_counter() - compiling
+
+    def skipped_signal(self, name: str) -> bool:
+        """Whether signal `name` (an output or an exported alias of one) is an optional output
+        the loop skips (see Block.optional_outputs)."""
+        where = self.signals[name]
+        return any(self.signals[skipped] == where for skipped in self.skipped)
 
     def source_of(self, path: str, port: str) -> str:
         """The output 'block.port' that drives input `port` of leaf block `path`."""
@@ -499,6 +506,12 @@ class Simulator:
         """The value of output 'block.port' at the last computed sample."""
         if name not in self.system.signals:
             raise BuildError(f"no signal {name!r}; signals: {', '.join(self.system.signals)}")
+        if self.system.skipped_signal(name):
+            raise BuildError(
+                f"signal {name!r} is not computed: no block reads it and it is not logged "
+                "(log it, sim.log, to have it computed)",
+                name,
+            )
         return self._sig[self.system.signals[name]].copy()
 
     def state(self, block: str) -> np.ndarray:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from blocks import Block, Diagram, SimulationError, System, kernel
+from blocks import Block, BuildError, Diagram, SimulationError, System, kernel
 from blocks.codegen import skipped_outputs
 
 MODES = ("compiled", "python")
@@ -85,3 +85,20 @@ def test_outputs_not_declared_optional_are_always_computed() -> None:
     system = d.build(0.5, log=["one.y"])
     assert skipped(system) == frozenset()
     assert "sig[1:2]" in system.source  # the gain's y, in full
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_asking_for_a_skipped_output_says_it_is_not_computed(mode: str) -> None:
+    """Simulator.signal of a skipped output is refused (it would read a value nobody wrote),
+    naming it and how to have it computed; a computed output of the same block reads."""
+    system = build(mode, read=False, log=["probe.y"])
+    assert system.skipped == {"probe.blown"}
+    sim = system.simulator()
+    sim.advance(3)
+    assert sim.signal("probe.y")[0] == 1.0
+    with pytest.raises(BuildError, match=r"not computed.*sim\.log") as error:
+        sim.signal("probe.blown")
+    assert error.value.key == "probe.blown"
+    logged = build(mode, read=False, log=["probe"]).simulator()
+    with np.errstate(all="ignore"), pytest.raises(SimulationError):
+        logged.advance(1)  # logged: computed (its NaN stops the run)
