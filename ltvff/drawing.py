@@ -22,7 +22,6 @@ from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 from blocks.files import publish, temporary_beside
@@ -135,7 +134,7 @@ def _serve(connection: Connection, parent_end: Connection, processes: int) -> No
         connection.send(_draw_side_by_side(drawings, processes))
 
 
-class Drawer:
+class Drawer(forking.ClosedOnExit):
     """Draws figure tasks in `processes` processes side by side (default PROCESSES, at most one
     per core; 0: in this process), of a worker started now. A context manager: leaving it
     stops the worker."""
@@ -200,14 +199,3 @@ class Drawer:
         drawings, self._drawings = self._drawings, []
         for _, tmp in drawings:
             tmp.unlink(missing_ok=True)
-
-    def __enter__(self) -> Drawer:
-        return self
-
-    def __exit__(
-        self,
-        kind: type[BaseException] | None,
-        error: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()

@@ -20,7 +20,6 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
-from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -111,7 +110,7 @@ def _serve(connection: Connection, parent_end: Connection, warm_up: Callable[[],
         connection.send(error)
 
 
-class LoggerProcess:
+class LoggerProcess(forking.ClosedOnExit):
     """A process forked now that warms up (`warm_up()`) and then runs the logger of the job's
     run (see the module); with `warm_up` None, no process: the logger runs here. A context
     manager: leaving it stops the process (close)."""
@@ -161,17 +160,6 @@ class LoggerProcess:
             if not self._used:
                 worker.terminate()
                 worker.join()
-
-    def __enter__(self) -> LoggerProcess:
-        return self
-
-    def __exit__(
-        self,
-        kind: type[BaseException] | None,
-        error: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 class _Forwarding:

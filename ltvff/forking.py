@@ -14,7 +14,7 @@ import warnings
 from collections.abc import Callable
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
-from typing import Any
+from typing import Any, Self
 
 FORKS = sys.platform.startswith("linux")  # elsewhere the work is done in the job's process
 
@@ -40,3 +40,16 @@ def fork() -> int:
     """os.fork(): 0 in the child, the child's pid in the parent."""
     pid: int = _quietly(os.fork)
     return pid
+
+
+class ClosedOnExit:
+    """A context manager whose exit calls `self.close()` (the workers' owners)."""
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
