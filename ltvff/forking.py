@@ -16,7 +16,10 @@ from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
 from typing import Any, Self
 
-FORKS = sys.platform.startswith("linux")  # elsewhere the work is done in the job's process
+# Opt-in (LTVFF_FORK_WORKERS=1, Linux only): a full suite run once hung with a forked recording
+# process blocked on a lock (a fork of a process with threads); until that is understood the
+# figures and the recording are made in the job's process by default.
+FORKS = sys.platform.startswith("linux") and os.environ.get("LTVFF_FORK_WORKERS") == "1"
 
 
 def _quietly(fork: Callable[[], Any]) -> Any:

@@ -137,7 +137,11 @@ def _modules_after(args: list[str]) -> set[str]:
     return set(eval(done.stdout.splitlines()[-1]))
 
 
-def test_a_run_leaves_matplotlib_and_rerun_to_other_processes(tmp_path: Path) -> None:
+def test_a_run_leaves_matplotlib_and_rerun_to_other_processes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With the forked workers opted in (LTVFF_FORK_WORKERS=1)."""
+    monkeypatch.setenv("LTVFF_FORK_WORKERS", "1")
     short = ["--set", "blocks.setpoint.distance=0.01", "--set", "sim.t_end=0.15"]
     modules = _modules_after(["run", *short, "--out", str(tmp_path)])
     assert not {m for m in modules if m.split(".")[0] in ("matplotlib", "rerun")}
@@ -145,7 +149,10 @@ def test_a_run_leaves_matplotlib_and_rerun_to_other_processes(tmp_path: Path) ->
         assert (tmp_path / name).stat().st_size > 0, name
 
 
-def test_scipy_signal_is_imported_only_by_a_block_that_needs_it(tmp_path: Path) -> None:
+def test_scipy_signal_is_imported_only_by_a_block_that_needs_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("LTVFF_FORK_WORKERS", "1")  # the figures' own imports out of the count
     spec = tmp_path / "sines.toml"
     spec.write_text(
         'connect = ["src.y -> g.u"]\n'
