@@ -63,14 +63,14 @@ class Layout:
 def lay_out(flat: FlatDiagram, Ts: float, t_end: float | None) -> Layout:
     """Bind every block of `flat` for a run at Ts (up to t_end when known) and lay it out;
     a BuildError names the block that cannot be bound or prepared, or that is too large."""
-    blocks = {path: _bind(flat, path, Ts, t_end) for path in flat.blocks}
+    blocks = {path: bind_block(flat, path, Ts, t_end) for path in flat.blocks}
     _require_memory(blocks)
     offsets = _output_offsets(blocks)
     block_layouts: list[BlockLayout] = []
     arrays: list[np.ndarray] = []
     states: list[np.ndarray] = []
     for path, block in blocks.items():
-        prepared, (output_kernel, update_kernel), x0 = _prepare(path, block, Ts)
+        prepared, (output_kernel, update_kernel), x0 = prepare_block(path, block, Ts)
         start = block_layouts[-1].state[1] if block_layouts else 0
         block_layouts.append(
             BlockLayout(
@@ -116,10 +116,10 @@ def rebind(
         path = block_layout.path
         if path != changed_path and type(blocks[path]).bind is Block.bind:
             continue  # its kernel arrays depend on its own parameters only
-        bound = _bind(wired, path, layout.Ts, layout.t_end)
+        bound = bind_block(wired, path, layout.Ts, layout.t_end)
         with _preparing(path, f"its arrays at dt = {bound.rate * layout.Ts:g} s"):
             arrays = bound.kernel_params(bound.rate * layout.Ts)
-        _check_same_structure(layout, block_layout, bound, arrays, key)
+        check_same_structure(layout, block_layout, bound, arrays, key)
         updates += zip(block_layout.param_slots, arrays.values(), strict=True)
     return updates
 
@@ -134,7 +134,7 @@ def _preparing(path: str, what: str) -> Iterator[None]:
         raise exc.at(path) from None
 
 
-def _bind(flat: FlatDiagram, path: str, Ts: float, t_end: float | None) -> Block:
+def bind_block(flat: FlatDiagram, path: str, Ts: float, t_end: float | None) -> Block:
     """Block `path` of `flat` as it runs in that diagram (see Block.bind)."""
     block = flat.blocks[path]
     with _preparing(path, "its inputs and the run"):
@@ -167,7 +167,7 @@ def _output_offsets(blocks: Mapping[str, Block]) -> dict[Port, tuple[int, int]]:
     return offsets
 
 
-def _prepare(
+def prepare_block(
     path: str, block: Block, Ts: float
 ) -> tuple[
     dict[str, np.ndarray], tuple[Callable[..., None], Callable[..., None] | None], np.ndarray
@@ -202,7 +202,7 @@ def _signal_slices(
     return found
 
 
-def _check_same_structure(
+def check_same_structure(
     layout: Layout,
     block_layout: BlockLayout,
     bound: Block,

@@ -37,10 +37,10 @@ from .flatten import flatten
 from .layout import (
     BlockLayout,
     Layout,
-    _bind,
-    _check_same_structure,
-    _prepare,
+    bind_block,
+    check_same_structure,
     lay_out,
+    prepare_block,
     rebind,
 )
 from .loggers import Logger, default_progress
@@ -208,10 +208,10 @@ class System:
         index = {b.path: b for b in layout.block_layouts}
         for path in paths:
             block_layout = index[path]
-            bound[path] = _bind(flat, path, self.Ts, self.t_end)
-            prepared, kernels, state = _prepare(path, bound[path], self.Ts)
+            bound[path] = bind_block(flat, path, self.Ts, self.t_end)
+            prepared, kernels, state = prepare_block(path, bound[path], self.Ts)
             key = keys.get(path, path)
-            _check_same_structure(layout, block_layout, bound[path], prepared, key)
+            check_same_structure(layout, block_layout, bound[path], prepared, key)
             _check_same_kernels(layout.blocks[path], bound[path], block_layout, kernels, key)
             for slot, array in zip(block_layout.param_slots, prepared.values(), strict=True):
                 arrays[slot] = array
