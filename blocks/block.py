@@ -48,6 +48,9 @@ class Block:
     names outputs the kernels compute only when something reads them: one that no block
     reads and the run does not log reaches the output kernel as an empty array, which it
     must leave alone (write it by a loop over its length), and holds no value of the run.
+    `affine` declares the kernels affine (output and next state) in the state and every input
+    (True), or in the state and the input ports it lists, the others held: System.linearize
+    is then exact to rounding instead of a finite-difference Jacobian. False: not declared.
     """
 
     type_name: ClassVar[str] = ""
@@ -57,6 +60,7 @@ class Block:
     feedthrough: ClassVar[dict[str, tuple[str, ...]] | None] = None
     components: ClassVar[dict[str, tuple[tuple[str, str], ...]]] = {}
     optional_outputs: ClassVar[tuple[str, ...]] = ()
+    affine: ClassVar[bool | tuple[str, ...]] = False
 
     output: ClassVar[Callable[..., None]]
     update: ClassVar[Callable[..., None] | None] = None

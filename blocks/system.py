@@ -43,6 +43,7 @@ from .layout import (
     prepare_block,
     rebind,
 )
+from .linearize import LiftedMap, LinearModel, lifted, linearize
 from .loggers import Logger, default_progress
 from .loop_cache import load_loop
 from .memory import FLOAT_BYTES, require
@@ -311,6 +312,26 @@ class System:
         sim.advance(samples, loggers=[*loggers, *default_progress(progress)])
         return sim.results()
 
+    def linearize(
+        self,
+        inputs: str | Sequence[str],
+        outputs: str | Sequence[str],
+        t: float = 0.0,
+        states: str = "connecting",
+        step: float | None = None,
+    ) -> LinearModel:
+        """The sampled state-space model (dt = Ts) from `inputs` (input ports, or signals to
+        which a perturbation is added) to the signals `outputs`, frozen at time t of the run
+        from t = 0; see blocks.linearize."""
+        return linearize(self, inputs, outputs, t, states, step)
+
+    def lifted(
+        self, input: str, output: str, t_end: float | None = None, step: float | None = None
+    ) -> LiftedMap:
+        """The lifted map y = y0 + J u of the run up to t_end from a perturbation u of `input`
+        along the run to `output`; see blocks.linearize."""
+        return lifted(self, input, output, t_end, step)
+
     def metadata(self) -> dict[str, Any]:
         """What Results carry besides the arrays."""
         return {
@@ -513,6 +534,11 @@ class Simulator:
                 name,
             )
         return self._sig[self.system.signals[name]].copy()
+
+    def buffers(self) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
+        """Copies of the signal vector, the state vector and the kernel arrays now, for code
+        that runs the system's samples its own way (blocks.linearize)."""
+        return self._sig.copy(), self._state.copy(), tuple(a.copy() for a in self._params)
 
     def state(self, block: str) -> np.ndarray:
         """The state vector of `block` now (after the last update)."""

@@ -44,6 +44,8 @@ class PID(Block):
     default, or a corner without its term, is refused with explicit gains: it would be unused.
     """
 
+    affine = True
+
     type_name = "pid"
     crossover_hz = Param(100.0, "loop shaping: crossover frequency [Hz]", positive=True)
     lead_ratio = Param(

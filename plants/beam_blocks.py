@@ -54,6 +54,8 @@ class BeamBlock(ElasticBeamParams):
     takes damping_ratios[i], the last entry repeating for the modes beyond the list.
     """
 
+    affine = ("force",)  # linear in the state and the force; r_p moves the output map
+
     c_d = Param(TABLE_I.c_d, "Kelvin-Voigt damping c_d [N m^2 s]", minimum=0.0)
     damping = Param(DAMPING[0], "modal damping", kind="choice", choices=DAMPING)
     damping_ratios = Param(

@@ -15,6 +15,8 @@ from ._base import Combiner, Elementwise
 class Gain(Block):
     """y = K u: a scalar gain (on `width` channels) or a matrix gain (out x in)."""
 
+    affine = True
+
     type_name = "gain"
     gain = Param(1.0, "scalar or matrix", shape=None)
     width = Param(1, "channels of a scalar gain", kind="integer", minimum=1, maximum=4096)
@@ -50,6 +52,8 @@ class Gain(Block):
 @register
 class Sum(Combiner):
     """y = sum of the inputs u1, u2, ... with the signs given as a string like '+-'."""
+
+    affine = True
 
     type_name = "sum"
     signs = Param("++", "one '+' or '-' per input, e.g. '+-' for u1 - u2", kind="text")

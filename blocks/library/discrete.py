@@ -23,6 +23,8 @@ class Delay(Elementwise):
     State: a ring buffer of `samples` rows of width, then the read position.
     """
 
+    affine = True
+
     type_name = "delay"
     samples = Param(1, "delay in samples of the block", kind="integer", minimum=1, maximum=10**7)
     initial = Param(0.0, "output before the first delayed input (scalar or vector)", shape=None)
@@ -68,6 +70,8 @@ class Integrator(Elementwise):
     y[k] = x[k] + K dt u[k]; trapezoidal: y[k] = x[k] + K dt/2 u[k]. In all, x[k+1] = y[k] +
     (forward: K dt u[k]; backward: 0; trapezoidal: K dt/2 u[k]), x[0] = initial.
     """
+
+    affine = True
 
     type_name = "integrator"
     method = Param("forward_euler", "discretisation", kind="choice", choices=_INTEGRATORS)
@@ -123,6 +127,8 @@ class StateSpaceKernels(Block):
 
     Subclasses provide `matrices(dt)` -> (A, B, C, D) of the discrete system at dt.
     """
+
+    affine = True
 
     def matrices(self, dt: float) -> tuple[np.ndarray, ...]:
         raise NotImplementedError
