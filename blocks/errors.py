@@ -29,7 +29,16 @@ class LtvffError(Exception):
 
 
 class BuildError(LtvffError):
-    """The diagram or spec is malformed: found at build time, before anything runs."""
+    """The diagram or spec is malformed: found at build time, before anything runs. A rooted
+    key names a whole path (sim.t_end, or another block's parameter, from inside a block's
+    bind): at() leaves it as it is."""
+
+    def __init__(self, message: str, key: str | None = None, rooted: bool = False) -> None:
+        super().__init__(message, key)
+        self.rooted = rooted
+
+    def at(self, prefix: str) -> LtvffError:
+        return self if self.rooted else super().at(prefix)
 
 
 class SimulationError(LtvffError):

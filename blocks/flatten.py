@@ -109,10 +109,37 @@ def flatten(diagram: Diagram) -> FlatDiagram:
     """The leaf blocks and leaf-to-leaf wiring of a (nested) diagram, checked port by port."""
     flattener = _Flattener()
     flattener.flatten(diagram, "")
-    flat = FlatDiagram(flattener.blocks, flattener.sources, flattener.aliases)
+    flat = FlatDiagram(flattener.blocks, flattener.sources, flattener.aliases, diagram.name)
     _check_connected(flat)
     _check_widths(flat)
     return flat
+
+
+def with_blocks(flat: FlatDiagram, changes: Mapping[str, Block], name: str) -> FlatDiagram:
+    """`flat` with the blocks at the paths of `changes` replaced (a model of the diagram, say):
+    a wire from an output the new block lacks comes from its only output, a wire into an input
+    it lacks is dropped; checked as any flattened diagram."""
+    blocks = {**flat.blocks, **changes}
+
+    def source(port: Port) -> Port:
+        path, out = port
+        outputs = list(blocks[path].output_widths())
+        if out in outputs:
+            return port
+        if len(outputs) == 1:
+            return path, outputs[0]
+        raise BuildError(f"the block replacing {path} has no output {out!r}", path)
+
+    sources = {
+        (path, port): source(src)
+        for (path, port), src in flat.sources.items()
+        if port in blocks[path].input_widths()
+    }
+    aliases = {alias: source(port) for alias, port in flat.aliases.items()}
+    changed = FlatDiagram(blocks, sources, aliases, name)
+    _check_connected(changed)
+    _check_widths(changed)
+    return changed
 
 
 def _check_connected(flat: FlatDiagram) -> None:

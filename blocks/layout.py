@@ -8,6 +8,7 @@ change during a run goes through `rebind`, which binds again and refuses a new s
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -110,7 +111,7 @@ def rebind(
     """The (slot, array) updates of the kernel arrays once `blocks` (as declared, the one at
     `changed_path` changed) replace those of `layout`: that block and every block that looks
     at its drivers are bound again. A BuildError keyed `key` when the structure would change."""
-    wired = FlatDiagram(dict(blocks), layout.flat.sources, layout.flat.aliases)
+    wired = dataclasses.replace(layout.flat, blocks=dict(blocks))
     updates: list[tuple[int, np.ndarray]] = []
     for block_layout in layout.block_layouts:
         path = block_layout.path

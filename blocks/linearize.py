@@ -166,14 +166,21 @@ def linearize(
 
 
 def lifted(
-    system: System, input: str, output: str, t_end: float | None = None, step: float | None = None
+    system: System,
+    input: str,
+    output: str,
+    t_end: float | None = None,
+    step: float | None = None,
+    compiled: bool | None = None,
 ) -> LiftedMap:
     """The lifted map of the run from t = 0 up to t_end (else the system's own) from a
-    perturbation of `input` to `output`, with the run's models at every sample."""
+    perturbation of `input` to `output`, with the run's models at every sample. The probe is
+    compiled when the system is, or as `compiled` says (a model built in "python" mode, whose
+    own loop is never run, can have its probe compiled)."""
     if t_end is None and system.t_end is None:
         raise BuildError("give t_end (this system has no t_end)", "t_end")
     samples = samples_for(system.t_end if t_end is None else t_end, system.Ts)
-    probe = Probe(system, [input], [output], "reachable", step)
+    probe = Probe(system, [input], [output], "reachable", step, compiled)
     jac, nominal = probe.run(0, samples)
     n_x = len(probe.state_names)
     columns = np.swapaxes(jac, 1, 2)  # (K, what, direction)
@@ -200,6 +207,7 @@ class Probe:
         outputs: Sequence[str],
         states: str,
         step: float | None,
+        compiled: bool | None = None,
     ) -> None:
         if states not in ("connecting", "reachable", "all"):
             raise BuildError(
@@ -221,9 +229,8 @@ class Probe:
         self.n_sig = system.layout.n_signals + self.n_w
         probe_layouts = redirected(layouts, perturbations)
         source = generate_probe(probe_layouts, system.calls, perturbations, producers)
-        self.loop, _, _ = load_loop(
-            source, probe_layouts, system.mode == "python", f"{system.name} (probe)"
-        )
+        python = system.mode == "python" if compiled is None else not compiled
+        self.loop, _, _ = load_loop(source, probe_layouts, python, f"{system.name} (probe)")
 
     # --- what is perturbed and read ------------------------------------------------------------
 
@@ -370,9 +377,7 @@ class Probe:
         n_x, n_y = self.xs.shape[0], self.ys.shape[0]
         n_dir = n_x + self.n_w
         require(samples * (n_dir + 1) * (n_x + n_y) * FLOAT_BYTES, "t_end", "the lifted models")
-        sim = self.system.simulator()
-        sim.advance(k)
-        sig, state, params = sim.buffers()
+        sig, state, params = self._values_at(k)
         sig0 = np.zeros(self.n_sig)
         sig0[: sig.shape[0]] = sig[: self.system.layout.n_signals] if sig.shape[0] else 0.0
         x_now = np.array([state[j] if j >= 0 else sig0[-1 - j] for j in self.xs])
@@ -390,6 +395,17 @@ class Probe:
                 "t",
             )
         return jac, nominal
+
+
+    def _values_at(self, k: int) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
+        """The signals, states and kernel arrays before sample k of the run from t = 0."""
+        if k == 0:  # no run needed (nor the system's own loop compiled)
+            layout = self.system.layout
+            arrays = tuple(a.copy() for a in layout.kernel_arrays)
+            return np.zeros(layout.n_signals), layout.x0.copy(), arrays
+        sim = self.system.simulator()
+        sim.advance(k)
+        return sim.buffers()
 
 
 class _Graph:

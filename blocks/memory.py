@@ -20,15 +20,7 @@ _SIZE = re.compile(r"^\s*(\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)\s*([KMGTP]?)(?:i?B)?\s
 
 
 class SizeError(BuildError):
-    """A size refused before allocation. A rooted key names a whole path (sim.t_end, or another
-    block's parameter, from inside a block's bind): at() leaves it as it is."""
-
-    def __init__(self, message: str, key: str | None = None, rooted: bool = False) -> None:
-        super().__init__(message, key)
-        self.rooted = rooted
-
-    def at(self, prefix: str) -> BuildError:
-        return self if self.rooted else super().at(prefix)
+    """A size refused before allocation (rooted keys: see BuildError)."""
 
 
 def parse_size(text: str, key: str = LIMIT_ENV) -> int:

@@ -88,7 +88,7 @@ class System:
 
     def __init__(
         self,
-        diagram: Diagram,
+        diagram: Diagram | FlatDiagram,
         Ts: float,
         mode: str = "compiled",
         log: Sequence[str] | None = None,
@@ -102,7 +102,7 @@ class System:
         self.mode = mode
         self.name = diagram.name
         self.spec = spec
-        flat = flatten(diagram)
+        flat = diagram if isinstance(diagram, FlatDiagram) else flatten(diagram)
         calls = output_calls(flat)
         self.t_end = t_end
         with _recording_warnings() as caught:
@@ -202,7 +202,7 @@ class System:
         again; a BuildError keyed by the block's key in `keys` (else its path) if one of them
         would change the structure the loop was compiled for."""
         layout = self.layout
-        flat = FlatDiagram(declared, layout.flat.sources, layout.flat.aliases)
+        flat = dataclasses.replace(layout.flat, blocks=declared)
         bound = dict(layout.blocks)
         arrays = list(layout.kernel_arrays)
         x0 = layout.x0.copy()
@@ -326,11 +326,16 @@ class System:
         return linearize(self, inputs, outputs, t, states, step)
 
     def lifted(
-        self, input: str, output: str, t_end: float | None = None, step: float | None = None
+        self,
+        input: str,
+        output: str,
+        t_end: float | None = None,
+        step: float | None = None,
+        compiled: bool | None = None,
     ) -> LiftedMap:
         """The lifted map y = y0 + J u of the run up to t_end from a perturbation u of `input`
         along the run to `output`; see blocks.linearize."""
-        return lifted(self, input, output, t_end, step)
+        return lifted(self, input, output, t_end, step, compiled)
 
     def metadata(self) -> dict[str, Any]:
         """What Results carry besides the arrays."""

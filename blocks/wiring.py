@@ -18,11 +18,13 @@ Port = tuple[str, str]  # (leaf block path, port name)
 
 @dataclass(frozen=True)
 class FlatDiagram:
-    """Leaf blocks by dotted path, each input's source, and names of exported outputs."""
+    """Leaf blocks by dotted path, each input's source, names of exported outputs, and the
+    diagram's name."""
 
     blocks: dict[str, Block]
     sources: dict[Port, Port]
     aliases: dict[str, Port]
+    name: str = ""
 
 
 @dataclass(frozen=True)

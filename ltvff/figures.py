@@ -339,3 +339,39 @@ def warm_up() -> None:
     ax.set_title("warm-up")
     ax.legend()
     figure.savefig(io.BytesIO(), format="png", dpi=30)
+
+
+def linearized_bode(
+    freqs_hz: np.ndarray,
+    times: Sequence[float],
+    magnitude: np.ndarray,
+    phase_deg: np.ndarray,
+    inputs: Sequence[str],
+    outputs: Sequence[str],
+    title: str,
+    loop: bool = False,
+) -> Figure:
+    """Magnitude [dB] and phase [deg] of a linearized diagram's responses (|G| and phase, each
+    (times, outputs, inputs, frequencies)), a column per output/input pair (titled when there
+    are several) and a line per time; a loop gain gets its 0 dB and -180 deg lines."""
+    pairs = [(i, j) for i in range(len(outputs)) for j in range(len(inputs))]
+    figure = Figure(figsize=(4 + 3 * len(pairs), 6), layout="constrained")
+    axes = figure.subplots(2, len(pairs), sharex=True, squeeze=False)
+    for column, (i, j) in enumerate(pairs):
+        gain, phase = axes[:, column]
+        for t, g, p in zip(times, magnitude[:, i, j], phase_deg[:, i, j], strict=True):
+            gain.semilogx(freqs_hz, 20.0 * np.log10(g), label=f"t = {t:.4g} s")
+            phase.semilogx(freqs_hz, p)
+        if len(pairs) > 1:
+            gain.set_title(f"{inputs[j]} -> {outputs[i]}", fontsize="medium")
+        gain.set_ylabel("magnitude [dB]")
+        phase.set_ylabel("phase [deg]")
+        phase.set_xlabel("frequency [Hz]")
+        if loop:
+            gain.axhline(0.0, color="0.3", ls=":", lw=1.2)
+            phase.axhline(-180.0, color="0.3", ls=":", lw=1.2)
+        for ax in (gain, phase):
+            ax.grid(alpha=0.3, which="both")
+    axes[0, 0].legend(fontsize="small")
+    figure.suptitle(title)
+    return figure

@@ -47,20 +47,38 @@ class ElasticBeamParams(RigidBodyParams):
     )
 
 
-class BeamBlock(ElasticBeamParams):
-    """Base of the beam plants: beam parameters (defaults Table I), ports and output positions.
-
-    damping: `kelvin_voigt` (zeta_i = c_d omega_i / (2 EI), the PDE's own) or `ratios`: mode i
-    takes damping_ratios[i], the last entry repeating for the modes beyond the list.
-    """
-
-    affine = ("force",)  # linear in the state and the force; r_p moves the output map
+class DampedBeamParams(ElasticBeamParams):
+    """The beam's parameters with its damping: `kelvin_voigt` (zeta_i = c_d omega_i / (2 EI),
+    the PDE's own) or `ratios`: mode i takes damping_ratios[i], the last entry repeating for
+    the modes beyond the list."""
 
     c_d = Param(TABLE_I.c_d, "Kelvin-Voigt damping c_d [N m^2 s]", minimum=0.0)
     damping = Param(DAMPING[0], "modal damping", kind="choice", choices=DAMPING)
     damping_ratios = Param(
         (0.15,), "damping = 'ratios': one per mode, the last repeats", shape=(None,), minimum=0.0
     )
+
+    def beam_parameters(self, n_modes: int) -> BeamParameters:
+        """The beam as BeamParameters, damping ratios (if any) given for n_modes modes."""
+        damping: str | tuple[float, ...] = "kelvin_voigt"
+        if self.damping == "ratios":
+            ratios = self.damping_ratios
+            damping = tuple(ratios[np.minimum(np.arange(n_modes), ratios.size - 1)])
+        return BeamParameters(
+            L=float(self.L),
+            A=float(self.A),
+            rho=float(self.rho),
+            E=float(self.E),
+            I=float(self.I),
+            c_d=float(self.c_d),
+            damping=damping,
+        )
+
+
+class BeamBlock(DampedBeamParams):
+    """Base of the beam plants: beam parameters (defaults Table I), ports and output positions."""
+
+    affine = ("force",)  # linear in the state and the force; r_p moves the output map
     sensors = Param(
         (0.0, TABLE_I.L),
         "fixed positions of y_sensors on [0, L] [m]",
@@ -99,22 +117,6 @@ class BeamBlock(ElasticBeamParams):
     def display_positions(self) -> np.ndarray:
         """Positions [m] of the `shape` output: display_points equally spaced on [0, L]."""
         return np.linspace(0.0, float(self.L), self.display_points)
-
-    def beam_parameters(self, n_modes: int) -> BeamParameters:
-        """The beam as BeamParameters, damping ratios (if any) given for n_modes modes."""
-        damping: str | tuple[float, ...] = "kelvin_voigt"
-        if self.damping == "ratios":
-            ratios = self.damping_ratios
-            damping = tuple(ratios[np.minimum(np.arange(n_modes), ratios.size - 1)])
-        return BeamParameters(
-            L=float(self.L),
-            A=float(self.A),
-            rho=float(self.rho),
-            E=float(self.E),
-            I=float(self.I),
-            c_d=float(self.c_d),
-            damping=damping,
-        )
 
     def bode_modes(self) -> int:
         """Flexible modes of the frozen-POI model (frozen_model, frequency_response)."""
