@@ -396,7 +396,6 @@ class Probe:
             )
         return jac, nominal
 
-
     def _values_at(self, k: int) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
         """The signals, states and kernel arrays before sample k of the run from t = 0."""
         if k == 0:  # no run needed (nor the system's own loop compiled)

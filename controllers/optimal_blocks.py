@@ -99,7 +99,9 @@ class OptimalFeedforward(DampedBeamParams):
     def bind(self, wiring: Wiring) -> OptimalFeedforward:
         """A copy that holds the optimal force of this run."""
         if self.rate != 1:
-            raise BuildError("the optimal force is computed per base sample: rate must be 1", "rate")
+            raise BuildError(
+                "the optimal force is computed per base sample: rate must be 1", "rate"
+            )
         if self.plant not in wiring.blocks:
             blocks = ", ".join(wiring.blocks)
             raise BuildError(f"no block {self.plant!r} in the diagram; blocks: {blocks}", "plant")

@@ -360,7 +360,9 @@ def linearized_bode(
     for column, (i, j) in enumerate(pairs):
         gain, phase = axes[:, column]
         for t, g, p in zip(times, magnitude[:, i, j], phase_deg[:, i, j], strict=True):
-            gain.semilogx(freqs_hz, 20.0 * np.log10(g), label=f"t = {t:.4g} s")
+            with np.errstate(divide="ignore"):  # a pair the input does not reach: -inf dB
+                decibels = 20.0 * np.log10(g)
+            gain.semilogx(freqs_hz, decibels, label=f"t = {t:.4g} s")
             phase.semilogx(freqs_hz, p)
         if len(pairs) > 1:
             gain.set_title(f"{inputs[j]} -> {outputs[i]}", fontsize="medium")

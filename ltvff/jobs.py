@@ -14,6 +14,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from blocks import BuildError, Logger, LtvffError, Results, SimulationError, Spec, System
 from blocks.deprecation import moved_names
 from blocks.files import write_text_atomic
@@ -267,6 +269,9 @@ def _compare(
         {n: o.metrics for n, o in done.items()},
         override_notes(spec.overrides, found),
     )
+    peaks = {n: peak for n, o in done.items() if (peak := feedforward_peak(o)) is not None}
+    if peaks:
+        document["peak_feedforward_N"] = peaks
     failed = {name: o.error for name, o in outcomes.items() if o.metrics is None}
     if failed:
         document["failed"] = failed
@@ -279,14 +284,25 @@ def _compare(
     return document
 
 
+def feedforward_peak(outcome: Outcome) -> float | None:
+    """max |u_ff| [N] of a measured run whose study names its feedforward force, else None."""
+    study, results = outcome.study, outcome.results
+    if study is None or results is None or study.feedforward not in results.signals:
+        return None
+    return float(np.max(np.abs(results.signals[study.feedforward])))
+
+
 def comparison_table(document: dict[str, Any]) -> str:
-    """The comparison as a Markdown table in nanometres; after it the failures, and what each
-    override was applied to."""
-    head = "| variant | " + " | ".join(title for _, title in METRIC_HEADINGS) + " |"
-    rule = "|---|" + "---:|" * len(METRIC_HEADINGS)
+    """The comparison as a Markdown table in nanometres (and the feedforward's peak force in
+    newtons, when known); after it the failures, and what each override was applied to."""
+    peaks = document.get("peak_feedforward_N", {})
+    titles = [title for _, title in METRIC_HEADINGS] + (["peak ff force [N]"] if peaks else [])
+    head = "| variant | " + " | ".join(titles) + " |"
+    rule = "|---|" + "---:|" * len(titles)
     rows = [
         f"| {name} | "
         + " | ".join(f"{metrics[key] * 1e9:.4g}" for key, _ in METRIC_HEADINGS)
+        + (f" | {peaks[name]:.4g}" if name in peaks else " | " if peaks else "")
         + " |"
         for name, metrics in document["variants"].items()
     ]

@@ -102,7 +102,7 @@ class Margins:
 
 def loop_margins(sensitivity: LinearModel) -> Margins:
     """The margins of the loop gain at a scalar signal, from its sensitivity S; stability from
-    the eigenvalues of the closed loop (S's A)."""
+    the eigenvalues of the closed loop (S's A). A signal in no loop is refused."""
     if sensitivity.D.shape != (1, 1):
         raise BuildError(
             f"margins are of a scalar loop; {sensitivity.inputs[0].partition('[')[0]} has "
@@ -118,6 +118,11 @@ def loop_margins(sensitivity: LinearModel) -> Margins:
     lowest = min(MARGIN_LOWEST_HZ, 0.5 / sensitivity.dt / 1000.0)
     omega = frequency_grid(sensitivity.dt, lowest, MARGIN_POINTS)
     values = gain(omega)
+    if not np.any(values):
+        raise BuildError(
+            f"no feedback loop passes through {sensitivity.inputs[0]}: its loop gain is 0",
+            "--loop",
+        )
     gm, w_gm = _gain_margin(gain, omega, values)
     pm, w_pm = _phase_margin(gain, omega, values)
     mm, w_mm = _modulus_margin(gain, omega, values)
@@ -127,7 +132,7 @@ def loop_margins(sensitivity: LinearModel) -> Margins:
         t=sensitivity.t,
         stable=radius < 1.0,
         spectral_radius=radius,
-        gain_margin_db=_finite(20.0 * math.log10(gm)) if math.isfinite(gm) else None,
+        gain_margin_db=20.0 * math.log10(gm) if math.isfinite(gm) else None,
         gain_margin_hz=_hz(w_gm),
         phase_margin_deg=_finite(pm),
         crossover_hz=_hz(w_pm),

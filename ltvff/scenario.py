@@ -10,7 +10,7 @@ from pathlib import Path
 
 from blocks import BuildError, Spec, load_spec
 
-SECTIONS = ("study", "variants", "sweep")
+SECTIONS = ("study", "variants", "sweep", "learning")
 DEFAULT_SCENARIO = "paper.toml"
 
 
