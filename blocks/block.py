@@ -137,6 +137,11 @@ class Block:
         """State at t = 0 (zeros unless overridden)."""
         return np.zeros(self.n_states())
 
+    def counter_states(self) -> tuple[int, ...]:
+        """Entries of the state that count (a ring buffer's position), not values: the
+        linearized model leaves them out (none unless overridden)."""
+        return ()
+
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
         """The arrays the kernels receive as `p`, for the block's sample time `dt`.
 

@@ -5,13 +5,14 @@ diagram is run from its values before the sample and from copies with one entry 
 and -h (an entry of the state, of an output held by a block at rate > 1, or of a perturbation
 added to the named input signal or port). The central differences are the columns of A, B, C,
 D. When every block that a change reaches declares its kernels affine in what reaches it
-(Block.affine), the differences are exact, to rounding, whatever h: h is then max(1, |x|);
-else they are a finite-difference Jacobian with h = eps^(1/3) max(1, |x|), whose error is of
-order h^2 times the third derivatives (or `step` times max(1, |x|), as given).
+(Block.affine), the differences are exact, to rounding, whatever h: h is then max(1, |x|),
+x the entry's value (for a perturbation: the value of the signal it is added to); else they
+are a finite-difference Jacobian with h = eps^(1/3) max(1, |x|), whose error is of order h^2
+times the third derivatives (or `step` times max(1, |x|), as given).
 
 The model's states are those of the blocks on a path from an input to an output (the others
-cannot change the map; states="all" keeps every one), with the outputs held by blocks at
-rate > 1, which are state too.
+cannot change the map; states="all" keeps every one), without the entries that count
+(Block.counter_states), with the outputs held by blocks at rate > 1, which are state too.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from .errors import BuildError, SimulationError
 from .layout import BlockLayout
@@ -61,8 +63,8 @@ class LinearModel:
         control = _python_control()
         return control.ss(
             self.A, self.B, self.C, self.D, self.dt,
-            inputs=list(self.inputs), outputs=list(self.outputs),
-            states=list(self.states) or None,
+            inputs=_control_names(self.inputs), outputs=_control_names(self.outputs),
+            states=_control_names(self.states) or None,
         )  # fmt: skip
 
     def frequency_response(self, omega: np.ndarray) -> np.ndarray:
@@ -105,6 +107,13 @@ class LiftedMap:
         )
         J = np.zeros((K * p, K * m))
         Z = np.zeros((n, K * m))  # column block j: Phi(i, j + 1) B[j], for j < i
+        with threadpool_limits(1):  # small products: threads cost more than they give
+            self._fill(J, Z)
+        return J
+
+    def _fill(self, J: np.ndarray, Z: np.ndarray) -> None:
+        """J's blocks, row by row: C[i] Phi(i, j + 1) B[j] below the diagonal, D[i] on it."""
+        K, p, m = self.samples, self.C.shape[1], self.B.shape[2]
         for i in range(K):
             done = i * m
             if done:
@@ -112,7 +121,6 @@ class LiftedMap:
                 Z[:, :done] = self.A[i] @ Z[:, :done]
             J[i * p : (i + 1) * p, done : done + m] = self.D[i]
             Z[:, done : done + m] = self.B[i]
-        return J
 
     def apply(self, u: np.ndarray) -> np.ndarray:
         """J u for u of shape (K, m) (or (K,) when m = 1), by the LTV recursion: (K, p)."""
@@ -226,6 +234,9 @@ class Probe:
         if not (np.isfinite(self.step) and self.step > 0):
             raise BuildError(f"step must be a positive number, got {step!r}", "step")
         self.n_w = sum(p.stop - p.start for p in perturbations)
+        self.perturbed_slots = np.array(
+            [j for p in perturbations for j in range(p.start, p.stop)], dtype=np.int64
+        )  # the signals the perturbations add to: their values scale the steps
         self.n_sig = system.layout.n_signals + self.n_w
         probe_layouts = redirected(layouts, perturbations)
         source = generate_probe(probe_layouts, system.calls, perturbations, producers)
@@ -336,8 +347,10 @@ class Probe:
         for i in blocks:
             block = layouts[i]
             a, b = block.state
-            indices += range(a, b)
-            names += [f"{block.path}[{j}]" for j in range(b - a)]
+            counters = set(self.system.blocks[block.path].counter_states())
+            kept = [j for j in range(b - a) if j not in counters]
+            indices += [a + j for j in kept]
+            names += [f"{block.path}[{j}]" for j in kept]
             if block.rate > 1:
                 for port, c, d in block.outputs:
                     indices += [-1 - j for j in range(c, d)]
@@ -381,7 +394,8 @@ class Probe:
         sig0 = np.zeros(self.n_sig)
         sig0[: sig.shape[0]] = sig[: self.system.layout.n_signals] if sig.shape[0] else 0.0
         x_now = np.array([state[j] if j >= 0 else sig0[-1 - j] for j in self.xs])
-        steps = self.step * np.concatenate([np.maximum(1.0, np.abs(x_now)), np.ones(self.n_w)])
+        w_now = sig0[self.perturbed_slots] if self.n_w else np.zeros(0)
+        steps = self.step * np.maximum(1.0, np.abs(np.concatenate([x_now, w_now])))
         jac = np.zeros((samples, n_dir, n_x + n_y))
         nominal = np.zeros((samples, n_x + n_y))
         self.loop(
@@ -447,6 +461,11 @@ def _listed(names: Any, most: int = 12) -> str:
     names = list(names)
     shown = ", ".join(names[:most])
     return shown + (f", ... ({len(names)} in all)" if len(names) > most else "")
+
+
+def _control_names(names: Sequence[str]) -> list[str]:
+    """Names as python-control takes them: it reserves '.', which becomes '/'."""
+    return [name.replace(".", "/") for name in names]
 
 
 @functools.cache

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+from threadpoolctl import threadpool_limits
 
 from blocks import BuildError
 from blocks.linearize import LiftedMap
@@ -52,9 +53,10 @@ def riccati_optimal(lifted: LiftedMap, weights: Weights) -> np.ndarray:
     """u* by the backward Riccati recursion of the run's LTV models, with y0 as e0: (K, m)."""
     if weights.input <= 0.0 and weights.rate <= 0.0:
         raise BuildError("the Riccati solve needs input_weight > 0 or rate_weight > 0", "method")
-    return _riccati(
-        lifted.A, lifted.B, lifted.C, lifted.D, lifted.y0, float(weights.input), float(weights.rate)
-    )
+    with threadpool_limits(1):  # small products: threads cost more than they give
+        return _riccati(
+            lifted.A, lifted.B, lifted.C, lifted.D, lifted.y0, weights.input, weights.rate
+        )
 
 
 def optimal_input(lifted: LiftedMap, weights: Weights, method: str = "auto") -> np.ndarray:

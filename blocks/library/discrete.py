@@ -23,9 +23,8 @@ class Delay(Elementwise):
     State: a ring buffer of `samples` rows of width, then the read position.
     """
 
-    affine = True
-
     type_name = "delay"
+    affine = True
     samples = Param(1, "delay in samples of the block", kind="integer", minimum=1, maximum=10**7)
     initial = Param(0.0, "output before the first delayed input (scalar or vector)", shape=None)
     feedthrough = {"y": ()}
@@ -39,6 +38,9 @@ class Delay(Elementwise):
     def initial_state(self) -> np.ndarray:
         ring = np.broadcast_to(self.per_channel("initial"), (self.samples, self.width))
         return np.concatenate([ring.ravel(), [0.0]])
+
+    def counter_states(self) -> tuple[int, ...]:
+        return (self.samples * self.width,)  # the read position
 
     def kernel_params(self, dt: float) -> dict[str, np.ndarray]:
         return {"shape": np.array([self.samples, self.width], dtype=np.int64)}

@@ -159,8 +159,7 @@ class Pendulum(Block):
 
 @pytest.fixture(scope="module")
 def nonlinear_system() -> System:
-    """u = U0 into u^2, u^3, u / DIVISOR, a saturation around u and one clipping it, and the
-    pendulum driven by a sine."""
+    """u = U0 into u^2, u^3, u / DIVISOR, a saturation around u and one clipping it."""
     d = Diagram("nonlinear")
     d.add("src", "constant", value=U0)
     d.add("divisor", "constant", value=DIVISOR)
@@ -174,6 +173,13 @@ def nonlinear_system() -> System:
     d.connect("divisor.y", "ratio.u2")
     d.connect("src.y", "linear.u")
     d.connect("src.y", "clipped.u")
+    return d.build(TS)
+
+
+@pytest.fixture(scope="module")
+def pendulum_system() -> System:
+    """The pendulum driven by a sine."""
+    d = Diagram("pendulum")
     d.add("torque", "sine", amplitude=0.5, frequency_hz=1.0)
     d.add("pendulum", Pendulum())
     d.connect("torque.y", "pendulum.torque")
@@ -197,13 +203,13 @@ def test_port_jacobian_of_a_quotient(nonlinear_system: System) -> None:
     assert not model.exact
 
 
-def test_pendulum_jacobian_at_its_state(nonlinear_system: System) -> None:
+def test_pendulum_jacobian_at_its_state(pendulum_system: System) -> None:
     """A = [[1, dt], [-dt cos theta, 1]], B = [0, dt], C = [1, 0] at the run's theta."""
     k = round(T_MODEL / TS)
-    sim = nonlinear_system.simulator()
+    sim = pendulum_system.simulator()
     sim.advance(k)
     theta = sim.state("pendulum")[0]
-    model = nonlinear_system.linearize("pendulum.torque", "pendulum.angle", t=T_MODEL)
+    model = pendulum_system.linearize("pendulum.torque", "pendulum.angle", t=T_MODEL)
     expected = (
         np.array([[1.0, TS], [-TS * np.cos(theta), 1.0]]),
         np.array([[0.0], [TS]]),
@@ -266,7 +272,7 @@ def test_multirate_one_step_maps(multirate_system: System, t: float, runs: bool)
 
 def test_multirate_period_is_the_zoh_of_the_period(multirate_system: System) -> None:
     """Over one period from a sample where SLOW runs, both blocks advance by their ZOH at 2 Ts,
-    FAST driven by SLOW's output held over the period."""
+    FAST driven by SLOW's output held over the period; the output held before it is unread."""
     first = multirate_system.linearize("slow.u", "fast.y", t=0.1)
     second = multirate_system.linearize("slow.u", "fast.y", t=0.11)
     A = second.A @ first.A
@@ -279,6 +285,7 @@ def test_multirate_period_is_the_zoh_of_the_period(multirate_system: System) -> 
     assert_close(A[np.ix_(fast, fast)], Af, EXACT)
     assert_close(A[np.ix_(fast, slow)], Bf @ Cs, EXACT)
     assert_close(B[fast], Bf @ Ds, EXACT)
+    assert not np.any(A[:, 1])
 
 
 # --- 4. a signal with two readers vs one of its ports -----------------------------------------
@@ -299,7 +306,9 @@ def fanout_system() -> System:
 @pytest.mark.parametrize(
     ("name", "expected"), [("src.y", [[2.0], [-3.0], [1.0]]), ("a.u", [[2.0], [0.0], [0.0]])]
 )
-def test_signal_vs_port_perturbation(fanout_system: System, name: str, expected: list) -> None:
+def test_signal_vs_port_perturbation(
+    fanout_system: System, name: str, expected: list[list[float]]
+) -> None:
     """The signal's perturbation reaches both readers and the signal read as an output; the
     port's reaches gain a only."""
     model = fanout_system.linearize(name, ["a.y", "b.y", "src.y"], t=T_MODEL)
@@ -311,6 +320,7 @@ def test_signal_vs_port_perturbation(fanout_system: System, name: str, expected:
 # --- 5. the lifted map of a small LTI loop against impulse responses -------------------------
 
 LOOP_TS, LOOP_SAMPLES = 0.05, 60
+LoopLifted = tuple[LiftedMap, System, System]  # the map, the loop, the loop with a table
 
 
 def disturbed_loop(injected: bool) -> Diagram:
@@ -338,11 +348,11 @@ def table_run(system: System, table: str, values: np.ndarray, output: str) -> np
     sim = system.simulator()
     sim.set_param(f"{table}.values", values)
     sim.advance(values.shape[0])
-    return sim.results()[output][:, 0]
+    return sim.results()[output]
 
 
 @pytest.fixture(scope="module")
-def loop_lifted() -> tuple[LiftedMap, System, System]:
+def loop_lifted() -> LoopLifted:
     """The lifted map from the control signal to the plant output, and both loops."""
     loop = disturbed_loop(injected=False).build(LOOP_TS)
     injected = disturbed_loop(injected=True).build(LOOP_TS)
@@ -357,7 +367,7 @@ def impulse_responses(injected: System, samples: int, output: str, table: str) -
     )
 
 
-def test_lifted_columns_are_the_impulse_responses(loop_lifted) -> None:
+def test_lifted_columns_are_the_impulse_responses(loop_lifted: LoopLifted) -> None:
     """J's columns are the engine's responses to an impulse added to the control signal,
     to rounding; a time-invariant loop gives a Toeplitz J with the plant's D = 1 on its
     diagonal."""
@@ -370,16 +380,16 @@ def test_lifted_columns_are_the_impulse_responses(loop_lifted) -> None:
     assert lifted.exact
 
 
-def test_lifted_nominal_is_the_unperturbed_run(loop_lifted) -> None:
+def test_lifted_nominal_is_the_unperturbed_run(loop_lifted: LoopLifted) -> None:
     lifted, loop, injected = loop_lifted
-    y = loop.run(samples=LOOP_SAMPLES, progress=False)["plant.y"][:, 0]
+    y = loop.run(samples=LOOP_SAMPLES, progress=False)["plant.y"]
     np.testing.assert_allclose(lifted.y0[:, 0], y, rtol=0, atol=EXACT * np.abs(y).max())
     zero = table_run(injected, "dist", np.zeros(LOOP_SAMPLES), "plant.y")
     np.testing.assert_allclose(lifted.y0[:, 0], zero, rtol=0, atol=EXACT * np.abs(y).max())
     np.testing.assert_allclose(lifted.times, np.arange(LOOP_SAMPLES) * LOOP_TS, rtol=1e-15)
 
 
-def test_lifted_apply_and_its_transpose(loop_lifted) -> None:
+def test_lifted_apply_and_its_transpose(loop_lifted: LoopLifted) -> None:
     """apply(u) = J u = the engine's response to u; apply_transpose(e) = J^T e."""
     lifted, _, injected = loop_lifted
     J = lifted.dense()
@@ -387,7 +397,7 @@ def test_lifted_apply_and_its_transpose(loop_lifted) -> None:
     u, e = rng.standard_normal(LOOP_SAMPLES), rng.standard_normal(LOOP_SAMPLES)
     response = table_run(injected, "dist", u, "plant.y") - lifted.y0[:, 0]
     assert_close(lifted.apply(u)[:, 0], J @ u, EXACT)
-    assert_close(lifted.apply(u)[:, 0], response, 1e-12)  # differences of two O(10) runs
+    assert_close(lifted.apply(u)[:, 0], response, EXACT)
     assert_close(lifted.apply_transpose(e)[:, 0], J.T @ e, EXACT)
 
 
@@ -395,6 +405,7 @@ def test_lifted_apply_and_its_transpose(loop_lifted) -> None:
 
 PAPER_COLUMNS = (0, 700, 2500)
 PAPER_RTOL = 1e-9  # plant.y ~ 0.03 m rounds at ~1e-17 m per sample; a column peaks at ~4e-7 m
+PaperLifted = tuple[LiftedMap, np.ndarray, System, System]  # the map, J, the loop, with a table
 
 
 def table_force(spec: Spec, samples: int) -> Spec:
@@ -409,7 +420,7 @@ def table_force(spec: Spec, samples: int) -> Spec:
 
 
 @pytest.fixture(scope="module")
-def paper_lifted() -> tuple[LiftedMap, np.ndarray, System, System]:
+def paper_lifted() -> PaperLifted:
     """The paper loop without feedforward: its lifted map from ff.u to err.y, J, the system,
     and the same loop with the force from a table."""
     spec = load_scenario(None, ["blocks.ff.type=ff_none"])
@@ -421,7 +432,7 @@ def paper_lifted() -> tuple[LiftedMap, np.ndarray, System, System]:
 
 
 @pytest.mark.parametrize("j", PAPER_COLUMNS)
-def test_paper_lifted_columns_are_impulse_responses(paper_lifted, j: int) -> None:
+def test_paper_lifted_columns_are_impulse_responses(paper_lifted: PaperLifted, j: int) -> None:
     """A 1 N impulse of force at sample j changes err.y by J's column j."""
     lifted, J, _, injected = paper_lifted
     impulse = np.zeros(lifted.samples)
@@ -432,9 +443,9 @@ def test_paper_lifted_columns_are_impulse_responses(paper_lifted, j: int) -> Non
     assert lifted.exact
 
 
-def test_paper_lifted_nominal_is_the_run(paper_lifted) -> None:
+def test_paper_lifted_nominal_is_the_run(paper_lifted: PaperLifted) -> None:
     lifted, _, system, injected = paper_lifted
-    error = system.run(progress=False)["err.y"][:, 0]
+    error = system.run(progress=False)["err.y"]
     zero = table_run(injected, "ff", np.zeros(lifted.samples), "err.y")
     assert_close(lifted.y0[:, 0], error, EXACT)
     assert_close(lifted.y0[:, 0], zero, EXACT)
@@ -463,11 +474,6 @@ def test_unknown_states_choice_is_refused(fanout_system: System) -> None:
     assert error.value.key == "states"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="python-control refuses '.' in signal names (ValueError: invalid signal name "
-    "'src.y'), and every model's names are 'block.port'",
-)
 def test_to_control_is_a_sampled_state_space(lti_system: System) -> None:
     control = pytest.importorskip("control")
     model = lti_system.linearize("src.y", "out.y", t=T_MODEL)
@@ -481,23 +487,16 @@ def test_to_control_is_a_sampled_state_space(lti_system: System) -> None:
 # --- a delay's read position ------------------------------------------------------------------
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="Delay declares affine=True but its state holds the ring's read position, which the "
-    "probe perturbs by +-1 like a value: its columns of A and C are finite differences "
-    "across slots",
-)
 def test_delay_model_is_the_shift_register() -> None:
     """z^-2 on [slot 0, slot 1] at an odd sample (read position 1): y = slot 1, slot 1 <- u;
-    the read position, an integer counter, is no linear state: its columns are zero."""
+    the read position, an integer counter, is no state of the model (Block.counter_states)."""
     d = Diagram("delayed")
     d.add("src", "sine", amplitude=0.7, frequency_hz=3.0)
     d.add("late", "delay", samples=2)
     d.connect("src.y", "late.u")
     model = d.build(TS).linearize("late.u", "late.y", t=0.05)
-    slots = [model.states.index(f"late[{i}]") for i in range(2)]
-    others = [i for i in range(len(model.states)) if i not in slots]
+    assert model.states == ("late[0]", "late[1]")
+    slots = [0, 1]
     assert_close(model.A[np.ix_(slots, slots)], np.diag([1.0, 0.0]), EXACT)
     assert_close(model.B[slots], np.array([[0.0], [1.0]]), EXACT)
     assert_close(model.C[:, slots], np.array([[0.0, 1.0]]), EXACT)
-    assert not np.any(model.A[:, others]) and not np.any(model.C[:, others])
