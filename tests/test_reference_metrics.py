@@ -1,6 +1,7 @@
 """Every variant of the paper scenario and of benchmarks/scenarios/ gives the metrics recorded
 in tests/reference/metrics.json, to the digits `ltvff` prints (4 significant), and within 1e-9
-relative: speed work must not move a number unless a deliberate change of numerics says so
+relative (an error at rounding level, below 1e-12 m, only stays there): speed work must not
+move a number unless a deliberate change of numerics says so
 (then the reference is written again, `python -m tests.test_reference_metrics`, and the
 commit says why and by how much). The reference was recorded before that work, at 4396f00+.
 """
@@ -20,6 +21,7 @@ from ltvff.variants import variants
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "tests" / "reference" / "metrics.json"
+ROUNDING_LEVEL = 1e-12  # m: an error below it is rounding (ff_optimal's on an exact model)
 SCENARIOS = sorted(
     p for p in (ROOT / "benchmarks" / "scenarios").glob("*.toml") if p.stem != "paper_1e6"
 )  # paper_1e6 (1e6 samples per variant) is the speed scenario; its loop is paper's
@@ -51,6 +53,9 @@ def test_every_variant_gives_the_recorded_metrics(path: Path) -> None:
             continue
         for key, value in metrics.items():
             got = now[variant][key]
+            if value < ROUNDING_LEVEL:  # the optimum on an exact model: its digits are rounding
+                assert got < ROUNDING_LEVEL, (variant, key)
+                continue
             assert printed(got) == printed(value), (variant, key)
             assert got == pytest.approx(value, rel=1e-9, abs=1e-21), (variant, key)
 
