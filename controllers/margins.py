@@ -104,7 +104,7 @@ def _roots(f: Callable[[float], float], omega: FloatArray, values: FloatArray) -
     return np.array([brentq(f, omega[i], omega[i + 1], xtol=_XTOL) for i in crossings])
 
 
-def _gain_margin(loop: Loop, omega: FloatArray, values: ComplexArray) -> tuple[float, float]:
+def gain_margin(loop: Loop, omega: FloatArray, values: ComplexArray) -> tuple[float, float]:
     """(margin, omega) at the -180 deg crossing with 1/|L| nearest 1 in log, or (inf, inf)."""
     candidates = _roots(lambda w: float(loop(np.array([w]))[0].imag), omega, values.imag)
     at_candidates = loop(candidates) if candidates.size else np.empty(0, complex)
@@ -116,7 +116,7 @@ def _gain_margin(loop: Loop, omega: FloatArray, values: ComplexArray) -> tuple[f
     return float(margins[best]), float(candidates[negative][best])
 
 
-def _phase_margin(loop: Loop, omega: FloatArray, values: ComplexArray) -> tuple[float, float]:
+def phase_margin(loop: Loop, omega: FloatArray, values: ComplexArray) -> tuple[float, float]:
     """(degrees, omega) of the unit-gain crossing with the smallest |phase margin|."""
     crossings = _roots(
         lambda w: math.log(abs(loop(np.array([w]))[0])), omega, np.log(np.abs(values))
@@ -128,7 +128,7 @@ def _phase_margin(loop: Loop, omega: FloatArray, values: ComplexArray) -> tuple[
     return float(margins[best]), float(crossings[best])
 
 
-def _modulus_margin(loop: Loop, omega: FloatArray, values: ComplexArray) -> tuple[float, float]:
+def modulus_margin(loop: Loop, omega: FloatArray, values: ComplexArray) -> tuple[float, float]:
     """(min |1 + L|, omega) from the grid minimum refined between its neighbours."""
     distance = np.abs(1.0 + values)
     i = int(np.argmin(distance))
@@ -165,9 +165,9 @@ def margins_at(
 
     values = loop(omega)
     hz = 1.0 / (2.0 * math.pi)
-    gm, w_gm = _gain_margin(loop, omega, values)
-    pm, w_pm = _phase_margin(loop, omega, values)
-    mm, w_mm = _modulus_margin(loop, omega, values)
+    gm, w_gm = gain_margin(loop, omega, values)
+    pm, w_pm = phase_margin(loop, omega, values)
+    mm, w_mm = modulus_margin(loop, omega, values)
     return LoopMargins(r_p, radius < 1.0, radius, gm, w_gm * hz, pm, w_pm * hz, mm, w_mm * hz)
 
 

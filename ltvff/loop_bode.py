@@ -20,7 +20,7 @@ import numpy as np
 
 from blocks import BuildError
 from blocks.linearize import LinearModel
-from controllers.margins import _gain_margin, _modulus_margin, _phase_margin, frequency_grid
+from controllers.margins import frequency_grid, gain_margin, modulus_margin, phase_margin
 
 RESPONSE_POINTS = 800  # of the grid written and drawn
 LOWEST_HZ = 1.0  # the grid's start, unless Nyquist is within two decades of it
@@ -123,9 +123,9 @@ def loop_margins(sensitivity: LinearModel) -> Margins:
             f"no feedback loop passes through {sensitivity.inputs[0]}: its loop gain is 0",
             "--loop",
         )
-    gm, w_gm = _gain_margin(gain, omega, values)
-    pm, w_pm = _phase_margin(gain, omega, values)
-    mm, w_mm = _modulus_margin(gain, omega, values)
+    gm, w_gm = gain_margin(gain, omega, values)
+    pm, w_pm = phase_margin(gain, omega, values)
+    mm, w_mm = modulus_margin(gain, omega, values)
     eigenvalues = np.linalg.eigvals(sensitivity.A) if sensitivity.A.size else np.zeros(1)
     radius = float(np.max(np.abs(eigenvalues)))
     return Margins(

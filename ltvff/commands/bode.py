@@ -52,7 +52,7 @@ def add_arguments(sub: argparse.ArgumentParser) -> None:
         help="linearize at time T [s] (repeat; default: the start, the middle of the scanning "
         "interval or of the run, and the last sample)",
     )
-    sub.add_argument("--out", metavar="DIR", help="output folder (default out/<scenario>)")
+    sub.add_argument("--out", metavar="DIR", help="output folder (default out/<scenario>_bode)")
     add_python_argument(sub)
 
 
@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     inputs, outputs = _names(args)
     given = [seconds(t, "--at", positive=False) for t in args.at]
     spec = load_scenario(args.spec, args.set)
-    out = output_folder(args.out or Path("out") / spec.name)
+    out = output_folder(args.out or Path("out") / f"{spec.name}_bode")
     system = spec.build(mode=engine_mode(args))
     times = given or default_times(spec, system)
     models = [_linearized(system, inputs, outputs, t, args.loop) for t in times]

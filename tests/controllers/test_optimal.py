@@ -6,6 +6,7 @@ plant equal to its model."""
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import warnings
 
 import numpy as np
@@ -161,7 +162,7 @@ def test_norm_optimal_learning_is_monotone_on_an_exact_model() -> None:
     unfiltered = dataclasses.replace(settings, step_weight=1e-20, robustness_hz=None)
     learner = Learner(system, study, unfiltered)
     trials = list(learner.trials(3))
-    for before, after in zip(trials, trials[1:], strict=False):
+    for before, after in itertools.pairwise(trials):
         step = after.force - before.force
         decrease = before.error @ before.error - after.error @ after.error
         assert decrease >= 1e-20 * (step @ step) * (1 - 1e-6)
