@@ -377,3 +377,24 @@ def linearized_bode(
     axes[0, 0].legend(fontsize="small")
     figure.suptitle(title)
     return figure
+
+
+def learning_curve(trials: np.ndarray, metrics: Mapping[str, np.ndarray], title: str) -> Figure:
+    """Each metric [nm] of each trial on a log scale against the trial number, a line each
+    (`metrics` maps a metric's label to its value per trial): how fast learning converges."""
+    figure = Figure(figsize=(7, 4.5), layout="constrained")
+    ax = figure.subplots()
+    for label, values in metrics.items():
+        shown = np.where(np.asarray(values) > 0, values, np.nan)  # a log axis cannot show 0
+        ax.semilogy(trials, shown, marker="o", ms=3, lw=1.2, label=label)
+    ax.xaxis.get_major_locator().set_params(integer=True)
+    ax.set_xlabel("trial")
+    ax.set_ylabel("metric [nm]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize="small")
+    ax.set_title(title)
+    return figure
+
+
+DRAWINGS[learning_curve.__name__] = learning_curve
+COSTS[learning_curve.__name__] = 0.8

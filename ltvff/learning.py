@@ -134,6 +134,7 @@ class Learner:
             )
         self.system, self.study, self.settings = system, study, settings
         self.force_signal = f"{settings.feedforward}.{_only_output(system, settings.feedforward)}"
+        self.q_filter = self._robustness_filter()
         self.model = self._model()
         self.weights = Weights(settings.step_weight, settings.rate_weight)
         self._replay: System | None = None
@@ -188,22 +189,27 @@ class Learner:
         step = optimal_input(lifted, self.weights, "riccati")
         return trial.force + self.robustness(step)
 
-    def robustness(self, force: np.ndarray) -> np.ndarray:
-        """Q: the zero-phase Butterworth low-pass (none when robustness_hz is None)."""
-        if self.settings.robustness_hz is None:
-            return force
+    def _robustness_filter(self) -> np.ndarray | None:
+        """Q's second-order sections (None: no filter); refused at or above Nyquist."""
+        cutoff = self.settings.robustness_hz
+        if cutoff is None:
+            return None
         nyquist = 0.5 / self.system.Ts
-        if not self.settings.robustness_hz < nyquist:
+        if not cutoff < nyquist:
             raise BuildError(
-                f"must be below the Nyquist frequency {nyquist:g} Hz, got "
-                f"{self.settings.robustness_hz:g}",
+                f"must be below the Nyquist frequency {nyquist:g} Hz, got {cutoff:g}",
                 "learning.robustness_hz",
             )
-        sos = scipy.signal.butter(
-            self.settings.robustness_order, self.settings.robustness_hz, fs=1 / self.system.Ts,
-            output="sos",
-        )  # fmt: skip
-        return scipy.signal.sosfiltfilt(sos, force)
+        order = self.settings.robustness_order
+        return scipy.signal.butter(order, cutoff, fs=1 / self.system.Ts, output="sos")
+
+    def robustness(self, force: np.ndarray) -> np.ndarray:
+        """Q: the zero-phase Butterworth low-pass, its ends extended evenly (as a force at rest
+        continues: an odd extension carries the end's slope on, and the learned force then
+        drifts trial by trial at the end of the run, where no later error checks it)."""
+        if self.q_filter is None:
+            return force
+        return scipy.signal.sosfiltfilt(self.q_filter, force, padtype="even")
 
     def trials(self, count: int | None = None) -> Iterator[Trial]:
         """Trial 0 and then `count` (else the settings') learning trials, one at a time."""

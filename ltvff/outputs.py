@@ -20,7 +20,7 @@ from blocks.files import write_text_atomic
 from blocks.spec import PLAIN_NAME
 
 SPEC_FILE = "spec.toml"
-COMMANDS = ("run", "compare", "sweep")
+COMMANDS = ("run", "compare", "sweep", "learn")
 
 
 def header(command: str) -> str:

@@ -4,8 +4,8 @@ A new command is a module here with those four names, listed in COMMANDS (the or
 `ltvff -h`); ltvff.cli assembles them.
 """
 
-from . import blocks, bode, check, compare, run, sweep
+from . import blocks, bode, check, compare, learn, run, sweep
 
-COMMANDS = (run, compare, sweep, check, blocks, bode)
+COMMANDS = (run, compare, learn, sweep, check, blocks, bode)
 
 __all__ = ["COMMANDS"]
