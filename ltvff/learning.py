@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import scipy.signal
 
-from blocks import BuildError, Results, Spec, System, Wiring
+from blocks import Block, BuildError, Results, Spec, System, Wiring
 from blocks.flatten import with_blocks
 from blocks.library.sources import Table
 from blocks.linearize import LiftedMap
@@ -110,6 +110,31 @@ def _text(table: Mapping[str, Any], key: str, default: str) -> str:
     return value
 
 
+def learning_model(settings: LearningSettings, plant: Block | None) -> ModalBeam:
+    """The modal beam of learning.model's values, with the outputs of `plant` when it is a
+    beam (so that the diagram's wires fit); bad values keyed learning.model.*."""
+    values = dict(settings.model)
+    if isinstance(plant, BeamBlock):
+        values = {name: plant.parameters[name] for name in STRUCTURE_OF_PLANT} | values
+    try:
+        return ModalBeam(**values)
+    except BuildError as exc:
+        raise exc.at("learning.model") from None
+
+
+def check_learning(spec: Spec, feedforward: str | None) -> str:
+    """What `ltvff check` says of [learning]: its keys and its model's values checked (the
+    model lifted, and the block replaced, only by `ltvff learn`, which builds)."""
+    settings = learning_settings(spec, feedforward)
+    model = learning_model(settings, None)
+    cutoff = settings.robustness_hz
+    shown = "none" if cutoff is None else f"{cutoff:g} Hz (order {settings.robustness_order})"
+    return (
+        f"learning: {settings.trials} trials replacing {settings.feedforward}, robustness "
+        f"filter {shown}, model {model!r}"
+    )
+
+
 @dataclass(frozen=True)
 class Trial:
     """One trial: its number, the force it ran with, its error and its metrics."""
@@ -143,13 +168,7 @@ class Learner:
         """The lifted closed loop of the diagram with the learning model as its plant."""
         system, plant = self.system, self.study.plant.path
         flat = system.layout.flat
-        values = dict(self.settings.model)
-        if isinstance(flat.blocks[plant], BeamBlock):
-            values = {n: flat.blocks[plant].parameters[n] for n in STRUCTURE_OF_PLANT} | values
-        try:
-            model = ModalBeam(**values)
-        except BuildError as exc:
-            raise exc.at("learning.model") from None
+        model = learning_model(self.settings, flat.blocks[plant])
         wiring = Wiring(flat, self.settings.feedforward, system.Ts, system.t_end)
         return closed_loop_model(wiring, plant, model, self.settings.feedforward, self.study.error)
 

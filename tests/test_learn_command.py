@@ -164,3 +164,11 @@ def test_a_trial_that_stops_keeps_the_trials_before(tmp_path, monkeypatch, capsy
     assert document["stopped"] == "trial 2: non-finite value in err.y at sample 9"
     assert np.load(tmp_path / "learned.npz")["forces"].shape == (2, 1500)
     assert (tmp_path / "learning.png").exists() and "run stopped" in capsys.readouterr().err
+
+
+def test_check_says_what_learning_will_do_and_refuses_a_bad_key(capsys):
+    mismatch = str(Path(__file__).resolve().parents[1] / "benchmarks/scenarios/paper_mismatch.toml")
+    assert main(["check", mismatch]) == EXIT_OK
+    assert "learning: 20 trials replacing ff, robustness filter 300 Hz" in capsys.readouterr().out
+    assert main(["check", mismatch, "--set", "learning.robustness_hz=-1"]) == EXIT_BAD_INPUT
+    assert "learning.robustness_hz: must be >= 0" in capsys.readouterr().err

@@ -24,6 +24,11 @@ def run(args: argparse.Namespace) -> int:
     spec = load_scenario(args.spec, args.set)
     lines = check_scenario(spec)
     lines.append(f"output folder: out/{spec.name} (without --out)")  # a plain name, or refused
+    if "learning" in spec.data:
+        from ltvff.learning import check_learning
+        from ltvff.settings import study_settings
+
+        lines.append(check_learning(spec, study_settings(spec).feedforward))
     if "sweep" in spec.data:
         from ltvff.sweep.job import check_sweep
 
