@@ -167,3 +167,22 @@ def test_norm_optimal_learning_is_monotone_on_an_exact_model() -> None:
         decrease = before.error @ before.error - after.error @ after.error
         assert decrease >= 1e-20 * (step @ step) * (1 - 1e-6)
     assert trials[-1].metrics["scan_max_abs_e"] < 0.01 * trials[0].metrics["scan_max_abs_e"]
+
+
+def test_ff_optimal_follows_a_change_of_the_loop_it_was_computed_for(paper_optimal) -> None:
+    """Its force depends on every block of the loop: a new feedback crossover (a sweep's
+    with_values, a simulator's set_param) recomputes it, as a fresh build does."""
+    spec, system, results = paper_optimal
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        fresh = spec.with_overrides(["blocks.fb.crossover_hz=80"]).build()
+        changed = system.with_values({"fb.crossover_hz": 80.0})
+    expected = fresh.run().signals["ff.u"]
+    assert not np.allclose(expected, results.signals["ff.u"], rtol=1e-3, atol=0)
+    assert np.array_equal(changed.run().signals["ff.u"], expected)
+    sim = system.simulator()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sim.set_param("fb.crossover_hz", 80.0)
+    sim.advance(results.samples)
+    assert np.array_equal(sim.results().signals["ff.u"], expected)
