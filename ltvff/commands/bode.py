@@ -5,18 +5,20 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from blocks import BuildError, Spec, System
 from blocks.linearize import LinearModel
 from blocks.sampling import seconds
-from ltvff.loop_bode import Margins, bode_document, frequencies_hz, loop_margins
 from ltvff.metrics import write_json
 from ltvff.scenario import load_scenario
 from ltvff.settings import study_settings
 from ltvff.study import scan_interval
+
+if TYPE_CHECKING:
+    from ltvff.loop_bode import Margins
 
 from .common import EXIT_OK, add_python_argument, add_spec_arguments, engine_mode, output_folder
 
@@ -59,6 +61,8 @@ def add_arguments(sub: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Linearize the diagram at each time, print a line per time, write bode.json and bode.png
     into the output folder (beside other commands' results: only these two files replaced)."""
+    from ltvff.loop_bode import bode_document, frequencies_hz, loop_margins  # scipy.signal
+
     inputs, outputs = _names(args)
     given = [seconds(t, "--at", positive=False) for t in args.at]
     spec = load_scenario(args.spec, args.set)

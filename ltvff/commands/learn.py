@@ -8,23 +8,19 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from blocks import SimulationError, Spec
 from blocks.sampling import spec_samples
-from ltvff.drawing import Drawer
-from ltvff.learning import Learner, learning_settings
-from ltvff.learning_outputs import (
-    LearningRecord,
-    learning_figure,
-    replay_template,
-    trial_line,
-    write_learning_files,
-)
 from ltvff.outputs import claim_folder, write_spec
 from ltvff.scenario import load_scenario
 from ltvff.settings import study_settings
 from ltvff.study import resolve_study
+
+if TYPE_CHECKING:  # imported when the command runs: scipy.signal, the controllers, matplotlib
+    from ltvff.drawing import Drawer
+    from ltvff.learning import Learner
+    from ltvff.learning_outputs import LearningRecord
 
 from .common import (
     EXIT_OK,
@@ -76,6 +72,9 @@ def learning_spec(
 def run(args: argparse.Namespace) -> int:
     """Learn over the spec's trials in out/<scenario>_learn unless --out: spec.toml, then per
     trial learning.json, learned.npz, learned.toml, learning.rrd and learning.png."""
+    from ltvff.drawing import Drawer
+    from ltvff.learning_outputs import LearningRecord, replay_template
+
     spec = learning_spec(args.spec, args.set, args.trials)
     out = output_folder(args.out or Path("out") / f"{spec.name}_learn")
     with Drawer() as drawer:  # its worker warms up while the diagram is built and lifted
@@ -96,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
 def _learner(spec: Spec, mode: str) -> Learner:
     """The learner of the spec, everything it needs checked: [learning], the run length, the
     diagram, its study and the learning model (lifted)."""
+    from ltvff.learning import Learner, learning_settings
+
     settings = study_settings(spec)
     learning = learning_settings(spec, settings.feedforward)
     spec_samples(spec.sim())
@@ -113,6 +114,8 @@ def _learn(
 ) -> list[Path]:
     """Every trial, its line printed and the files rewritten as it ends; a trial that stops
     numerically is said in learning.json ("stopped"), beside the files of those before it."""
+    from ltvff.learning_outputs import trial_line
+
     files: list[Path] = []
     try:
         for trial in learner.trials():
@@ -133,6 +136,8 @@ def _write(
 ) -> list[Path]:
     """The files of the trials so far; the figure of the trials before is moved into place
     and this one's submitted, drawn while the next trial runs."""
+    from ltvff.learning_outputs import learning_figure, write_learning_files
+
     files = write_learning_files(out, record, template, rerun)
     if record.metrics:
         drawer.drawn()
