@@ -20,8 +20,6 @@ from blocks import BuildError
 from blocks.linearize import LiftedMap
 from blocks.memory import FLOAT_BYTES, require
 
-DENSE_MOST = 4000  # samples up to which method "auto" solves the normal equations
-
 
 @dataclass(frozen=True)
 class Weights:
@@ -59,13 +57,10 @@ def riccati_optimal(lifted: LiftedMap, weights: Weights) -> np.ndarray:
         )
 
 
-def optimal_input(lifted: LiftedMap, weights: Weights, method: str = "auto") -> np.ndarray:
-    """u* (K,) of a one-input, one-output lifted map by `method`: dense, riccati or auto
-    (dense up to DENSE_MOST samples)."""
+def optimal_input(lifted: LiftedMap, weights: Weights, method: str = "riccati") -> np.ndarray:
+    """u* (K,) of a one-input, one-output lifted map by `method`: riccati or dense."""
     if lifted.B.shape[2] != 1 or lifted.C.shape[1] != 1:
         raise BuildError("the optimal input is for one input and one output signal", "error")
-    if method == "auto":
-        method = "dense" if lifted.samples <= DENSE_MOST else "riccati"
     if method == "dense":
         return dense_optimal(lifted.dense(), lifted.y0[:, 0], weights)
     return riccati_optimal(lifted, weights)[:, 0]

@@ -25,7 +25,7 @@ from controllers.optimal import Weights, optimal_input
 from plants.beam_blocks import BeamBlock, DampedBeamParams
 from plants.modes_blocks import ModalBeam
 
-METHODS = ("auto", "riccati", "dense")
+METHODS = ("riccati", "dense")
 STRUCTURE_OF_PLANT = ("sensors", "display_points")  # copied to the model: the output widths
 
 
@@ -84,8 +84,13 @@ class OptimalFeedforward(DampedBeamParams):
         1e-20, "weight on u^2 against e^2 [m^2/N^2]: 1e-20 prices 1 N as 0.1 nm", minimum=0.0
     )
     rate_weight = Param(0.0, "weight on (u[k] - u[k-1])^2 against e^2 [m^2/N^2]", minimum=0.0)
-    method = Param("auto", "riccati (any length), dense (normal equations), auto", kind="choice",
-                   choices=METHODS)  # fmt: skip
+    method = Param(
+        "riccati",
+        "riccati: the LTV Riccati recursion, any length; dense: the normal equations of the "
+        "K x K lifted map, O(K^3)",
+        kind="choice",
+        choices=METHODS,
+    )
     _force: np.ndarray | None = None
 
     def check(self) -> None:
@@ -107,9 +112,9 @@ class OptimalFeedforward(DampedBeamParams):
             raise BuildError(f"no block {self.plant!r} in the diagram; blocks: {blocks}", "plant")
         model = model_beam(self, self.n_modes, wiring.blocks[self.plant])
         lifted = closed_loop_model(wiring, self.plant, model, wiring.path, self.error)
-        method = "riccati" if self.method == "auto" else self.method
         bound = copy.copy(self)
-        bound._force = optimal_input(lifted, Weights(self.input_weight, self.rate_weight), method)
+        weights = Weights(self.input_weight, self.rate_weight)
+        bound._force = optimal_input(lifted, weights, self.method)
         return bound
 
     def force(self) -> np.ndarray:
