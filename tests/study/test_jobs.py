@@ -48,7 +48,7 @@ def test_run_writes_every_file_with_the_schema(tmp_path):
 
 def test_compare_writes_the_table_and_the_figures(compared):
     out, document = compared
-    assert set(document) == HEADER | PROVENANCE | {"variants"}
+    assert set(document) == HEADER | PROVENANCE | {"variants", "peak_feedforward_N"}
     assert document["variant"] is None  # every variant ran
     assert tomllib.loads((out / "spec.toml").read_text())["sim"]["t_end"] == 0.15
     assert document["overrides"] == [
@@ -63,11 +63,17 @@ def test_compare_writes_the_table_and_the_figures(compared):
         "compliance_ltv",
         "resonant_ltv",
         "resonant_ltv_printed",
+        "optimal",
     ]
     for metrics in document["variants"].values():
         assert set(metrics) == set(METRIC_KEYS)
+    peaks = document["peak_feedforward_N"]
+    assert list(peaks) == list(document["variants"]) and peaks["none"] == 0.0
+    rigid_body = 7750.0 * 1e-4 * 0.6 * 5.0  # rho A L a_max of Table I and the setpoint [N]
+    assert peaks["acc"] == pytest.approx(rigid_body, rel=0.01)
     table = (out / "comparison.md").read_text()
-    assert table.count("\n| ") == 8  # heading and seven variants
+    assert table.count("\n| ") == 9  # heading and eight variants
+    assert "| peak ff force [N] |" in table
     for name in ("fig8a_feedforward.png", "fig8b_error.png", "error_all.png"):
         assert (out / name).stat().st_size > 0
 
