@@ -165,7 +165,7 @@ def test_the_spec_sweep_with_the_callers_on_top() -> None:
     spec = load_scenario()
     spec.data["sweep"] = {"grid": {"blocks.ff.zeta_s": [0.1, 0.2]}, "variants": True}
     declared = sweep_plan(spec)
-    assert declared.keys == ("blocks.ff.zeta_s",) and len(declared.variants) == 7
+    assert declared.keys == ("blocks.ff.zeta_s",) and len(declared.variants) == 8
     mine = sweep_plan(spec, [parse_grid("blocks.fb.crossover_hz=90,110,130")], variants=["acc"])
     assert mine.keys == ("blocks.fb.crossover_hz",) and mine.variants == ("acc",)
     assert len(mine.runs) == 3
