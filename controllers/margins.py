@@ -1,6 +1,6 @@
 """Stability and margins of the sampled loop C(z) P(z, r_p) with the POI frozen at r_p.
 
-The plant (plants.lti.modal_state_space) is ZOH-discretised at Ts, the controller is a discrete
+The plant (the modal model of plants.lti) is ZOH-discretised at Ts, the controller is a discrete
 state space (controllers.pid.tustin). Stability comes from the eigenvalues of the discrete closed
 loop (negative feedback of y on e = y_d - y); margins from L(e^{j w Ts}) on a dense grid up to
 Nyquist, each crossing refined with scipy.optimize. Conventions follow python-control: the gain
@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from scipy.optimize import brentq, minimize_scalar
 
 from controllers.pid import DiscreteStateSpace
-from plants.lti import modal_state_space
+from plants.lti import output_matrix
 from plants.modes import beam_modes
 from plants.parameters import BeamParameters
 from plants.zoh import oscillator_zoh, rigid_zoh
@@ -59,14 +59,13 @@ def discrete_plants(
     r = [float(value) for value in positions]
     if not r:
         return []
-    plant = modal_state_space(params, n_modes, r[0], r[1:])
     modes = beam_modes(params, n_modes)
     Phi, Gamma = oscillator_zoh(modes.omega, modes.zeta, modes.omega**2, Ts)
     rigid_Phi, rigid_Gamma = rigid_zoh(params.mass, Ts)
     A = scipy.linalg.block_diag(rigid_Phi, *Phi)
     B = np.concatenate([rigid_Gamma, Gamma.ravel()])[:, None]
-    C, D = plant.C, plant.D
-    return [DiscreteStateSpace(A, B, C[i : i + 1], D[i : i + 1]) for i in range(len(r))]
+    C, D = output_matrix(modes, np.array(r)), np.zeros((1, 1))
+    return [DiscreteStateSpace(A, B, C[i : i + 1], D) for i in range(len(r))]
 
 
 def closed_loop_matrix(plant: DiscreteStateSpace, controller: DiscreteStateSpace) -> FloatArray:

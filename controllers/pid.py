@@ -125,14 +125,37 @@ def frequency_response(gains: PIDGains, omega: ArrayLike) -> ComplexArray:
     return np.polyval(num, s) / np.polyval(den, s)
 
 
+def companion_form(num: FloatArray, den: FloatArray) -> tuple[FloatArray, ...]:
+    """The controllable companion realisation of num/den (a proper one, den of degree >= 1),
+    as scipy.signal.tf2ss gives it, to the bit (tested): numerator columns within 1e-14 of
+    zero after normalising dropped, then zero-padded. Here because importing scipy.signal
+    costs ~1.2 s of every process that builds a PID."""
+    den = np.trim_zeros(np.asarray(den, dtype=float), "f")
+    num, den = np.atleast_1d(np.asarray(num, dtype=float)) / den[0], den / den[0]
+    leading = int(np.argmax(np.abs(num) > 1e-14)) if np.any(np.abs(num) > 1e-14) else num.size - 1
+    num = np.concatenate([np.zeros(den.size - num.size + leading), num[leading:]])
+    n = den.size - 1
+    A = np.vstack([-den[None, 1:], np.eye(n - 1, n)])
+    return A, np.eye(n, 1), num[None, 1:] - num[0] * den[None, 1:], np.array([[num[0]]])
+
+
+def bilinear(system: tuple[FloatArray, ...], dt: float) -> tuple[FloatArray, ...]:
+    """Tustin's map of a continuous (A, B, C, D) at dt, as scipy.signal.cont2discrete(...,
+    method="bilinear") computes it (the same solves, to the bit)."""
+    A, B, C, D = system
+    ima = np.eye(A.shape[0]) - 0.5 * dt * A
+    Ad = scipy.linalg.solve(ima, np.eye(A.shape[0]) + 0.5 * dt * A)
+    Bd = scipy.linalg.solve(ima, dt * B)
+    Cd = scipy.linalg.solve(ima.transpose(), C.transpose()).transpose()
+    return Ad, Bd, Cd, D + 0.5 * np.dot(C, Bd)
+
+
 def _balanced_state_space(num: FloatArray, den: FloatArray) -> tuple[FloatArray, ...]:
     """A realisation of num/den with states scaled by powers of 2 to balance [[A, B], [C, 0]].
 
-    The companion form of tf2ss spans 30 decades here; the balanced one keeps rounding small.
+    The companion form spans 30 decades here; the balanced one keeps rounding small.
     """
-    from scipy.signal import tf2ss  # here, not at import: it costs ~1 s of a process's start
-
-    A, B, C, D = tf2ss(num, den)
+    A, B, C, D = companion_form(num, den)
     n = A.shape[0]
     augmented = np.block([[A, B], [C, np.zeros((1, 1))]])
     _, (scale, _) = scipy.linalg.matrix_balance(augmented, permute=False, separate=True)
@@ -157,8 +180,5 @@ def tustin(gains: PIDGains, Ts: float, prewarp_hz: float | None = None) -> Discr
     num, den = transfer_function(gains)
     if len(den) == 1:  # a static gain (P): no state
         return DiscreteStateSpace(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), num[None])
-    from scipy.signal import cont2discrete
-
-    continuous = _balanced_state_space(num, den)
-    A, B, C, D, _ = cont2discrete(continuous, dt, method="bilinear")
+    A, B, C, D = bilinear(_balanced_state_space(num, den), dt)
     return DiscreteStateSpace(*(np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B, C, D)))

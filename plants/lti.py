@@ -42,8 +42,8 @@ def _state_matrices(params: BeamParameters, modes: BeamModes) -> tuple[FloatArra
     return block_diag(np.array([[0.0, 1.0], [0.0, 0.0]]), *blocks), b
 
 
-def _output_matrix(modes: BeamModes, positions: FloatArray) -> FloatArray:
-    """Rows y(r) = y_rb + sum_i c_i(r) eta_i, one per position."""
+def output_matrix(modes: BeamModes, positions: FloatArray) -> FloatArray:
+    """Rows y(r) = y_rb + sum_i c_i(r) eta_i, one per position: the C of the modal models."""
     rows = np.zeros((positions.size, 2 + 2 * modes.n_modes))
     rows[:, 0] = 1.0
     rows[:, 2::2] = modes.compliance(positions).T
@@ -59,7 +59,7 @@ def modal_state_space(
     modes = beam_modes(params, n_modes)
     a, b = _state_matrices(params, modes)
     positions = np.concatenate([[r_p], np.asarray(() if sensors is None else sensors, dtype=float)])
-    c = _output_matrix(modes, positions)
+    c = output_matrix(modes, positions)
     return StateSpace(a, b, c, np.zeros((positions.size, 1)))
 
 
