@@ -9,6 +9,7 @@ and C = w minus its mean (the rigid-body motion). Integrating four times:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,19 +27,38 @@ class StaticCompliance:
 
     polynomial: Polynomial
 
+    @functools.cached_property
+    def _coefficients(self) -> tuple[FloatArray, ...]:
+        """The coefficients of C and of its derivatives up to the fourth, derived once: the
+        build-time searches evaluate them thousands of times."""
+        return tuple(self.polynomial.deriv(m).coef for m in range(5))
+
     def __call__(self, r: ArrayLike, derivative: int = 0) -> FloatArray:
         """d^derivative C / dr^derivative at r (zero for derivative > 4)."""
         if derivative < 0:
             raise ValueError(f"derivative must be >= 0, got {derivative}")
-        return np.asarray(self.polynomial.deriv(derivative)(np.asarray(r, dtype=float)))
+        coefficients = self._coefficients[derivative] if derivative < 5 else np.zeros(1)
+        return _horner(np.asarray(r, dtype=float), coefficients)
 
     def derivatives(self, r: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """C(r), C'(r) and C''(r), the inputs of the LTV feedforward."""
         return self(r), self(r, 1), self(r, 2)
 
 
+def _horner(x: FloatArray, coefficients: FloatArray) -> FloatArray:
+    """numpy.polynomial.polynomial.polyval's Horner scheme, operation for operation (the same
+    values to the bit), without its argument handling, which costs more than the arithmetic
+    at the sizes the build-time searches evaluate (tens of points, thousands of times)."""
+    value = coefficients[-1] + x * 0
+    for coefficient in coefficients[-2::-1]:
+        value = coefficient + value * x
+    return np.asarray(value)
+
+
+@functools.cache
 def compliance_model(params: BeamParameters) -> StaticCompliance:
-    """The static compliance of the beam, from the closed-form quasi-static solution."""
+    """The static compliance of the beam, from the closed-form quasi-static solution (one
+    per beam: a sweep binds its blocks again for every run)."""
     L = params.L
     coefficients = np.array([L**3 / 20.0, 0.0, -L / 4.0, 1.0 / 6.0, -1.0 / (24.0 * L)])
     return StaticCompliance(Polynomial(coefficients / params.EI))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from numpy.polynomial import Polynomial
 from scipy.integrate import quad
 from scipy.optimize import brentq
 
@@ -85,3 +86,13 @@ def test_sign_changes_once_near_0_32() -> None:
     assert np.all(np.sign(C(R)) == np.where(np.less(R, r0), 1.0, -1.0))
     real_roots = [z.real for z in C.polynomial.roots() if abs(z.imag) < 1e-12]
     assert sum(0.0 <= z <= PARAMS.L for z in real_roots) == 1
+
+
+def test_the_compliance_and_its_derivatives_are_numpys_polynomial_to_the_bit() -> None:
+    """Derived once and evaluated by Horner's scheme, as numpy.polynomial evaluates it."""
+    model = compliance_model(BeamParameters(E=2.14e10))
+    r = np.random.default_rng(5).uniform(-0.1, 0.7, 257)
+    reference = Polynomial(model.polynomial.coef)
+    for m in range(7):
+        np.testing.assert_array_equal(model(r, m), reference.deriv(m)(r))
+        assert model(0.3, m).shape == ()
