@@ -1,17 +1,20 @@
 """Norm-optimal iterative learning control over repeated trials of a diagram.
 
-Trial 0 runs the diagram as it is (its own feedforward). After trial j the force u_j that the
-feedforward block gave (trial 0) or that replaced it (from trial 1 on: a `table` source) is
-updated from the measured error e_j with the model's lifted closed loop J (blocks.linearize):
+Trial 0 runs the diagram as it is (its own feedforward, force u_0). After trial j the force
+u_j it ran with is updated from the measured error e_j with the model's lifted closed loop J
+(blocks.linearize), the learned part u_j - u_0 filtered:
 
-    u_{j+1} = u_j + Q(du_j),  du_j = argmin ||e_j + J du||^2 + step_weight ||du||^2
-                                         + rate_weight ||du[k] - du[k-1]||^2
+    u_{j+1} = u_0 + Q(u_j - u_0 + du_j),  du_j = argmin ||e_j + J du||^2 + step_weight ||du||^2
+                                                        + rate_weight ||du[k] - du[k-1]||^2
 
-(controllers.optimal, e_j in place of e0), Q a zero-phase low-pass (Butterworth forwards and
-backwards, scipy.signal.sosfiltfilt) at robustness_hz: the robustness filter. Where the model's
-phase is wrong by more than 90 degrees (around the resonances it misplaces) the unfiltered
-update amplifies the error every trial; Q keeps the learning below them, and leaves the
-force there as trial 0's feedforward made it (filtering u_j itself would take that away).
+(controllers.optimal, e_j in place of e0), from trial 1 on replayed by a `table` source in the
+feedforward block's place. Q, the robustness filter, is a zero-phase low-pass (Butterworth
+forwards and backwards, scipy.signal.sosfiltfilt) at robustness_hz. Where the model's phase is
+wrong by more than 90 degrees (around the resonances it misplaces) the update amplifies the
+error every trial; Q keeps the learning below them, and because it filters what was learned
+as well as the new step, what leaks through it does not add up trial after trial: the error
+settles (the standard robust form of the law, ||Q (I - L J_plant)|| < 1). Trial 0's own force
+is left as it is, so that the content the model-based feedforward puts above the cutoff stays.
 """
 
 from __future__ import annotations
@@ -53,7 +56,7 @@ class LearningSettings:
     feedforward: str = "ff"
     step_weight: float = 1e-22
     rate_weight: float = 0.0
-    robustness_hz: float | None = 300.0
+    robustness_hz: float | None = 500.0
     robustness_order: int = 2
     model: Mapping[str, Any] = dataclasses.field(default_factory=lambda: dict(DEFAULT_MODEL))
 
@@ -75,7 +78,7 @@ def learning_settings(spec: Spec, feedforward: str | None) -> LearningSettings:
     model = table.get("model", DEFAULT_MODEL)
     if not isinstance(model, dict):
         raise BuildError("must be a table of modal_beam parameters", "learning.model")
-    robustness = _number(table, "robustness_hz", 300.0)  # 0: no filter
+    robustness = _number(table, "robustness_hz", 500.0)  # 0: no filter
     return LearningSettings(
         trials=_count(table, "trials", default.trials, 0),
         feedforward=_text(table, "feedforward", block),
@@ -202,11 +205,11 @@ class Learner:
         metrics = error_metrics(results.t, error, self.study.scan, self.study.window)
         return Trial(number, np.array(force, dtype=float), error, metrics, results)
 
-    def update(self, trial: Trial) -> np.ndarray:
-        """u_{j+1} = u_j + Q(du_j) from trial j."""
+    def update(self, trial: Trial, start: np.ndarray) -> np.ndarray:
+        """u_{j+1} = u_0 + Q(u_j - u_0 + du_j) from trial j, u_0 = `start` (trial 0's force)."""
         lifted = dataclasses.replace(self.model, y0=trial.error[:, None])
         step = optimal_input(lifted, self.weights, "riccati")
-        return trial.force + self.robustness(step)
+        return start + self.robustness(trial.force - start + step)
 
     def _robustness_filter(self) -> np.ndarray | None:
         """Q's second-order sections (None: no filter); refused at or above Nyquist."""
@@ -224,8 +227,8 @@ class Learner:
 
     def robustness(self, force: np.ndarray) -> np.ndarray:
         """Q: the zero-phase Butterworth low-pass, its ends extended evenly (as a force at rest
-        continues: an odd extension carries the end's slope on, and the learned force then
-        drifts trial by trial at the end of the run, where no later error checks it)."""
+        continues; an odd extension carries the end's slope on past the run, where no error
+        checks what the filter makes of it)."""
         if self.q_filter is None:
             return force
         return scipy.signal.sosfiltfilt(self.q_filter, force, padtype="even")
@@ -233,9 +236,10 @@ class Learner:
     def trials(self, count: int | None = None) -> Iterator[Trial]:
         """Trial 0 and then `count` (else the settings') learning trials, one at a time."""
         trial = self.trial(0, None)
+        start = trial.force
         yield trial
         for number in range(1, (self.settings.trials if count is None else count) + 1):
-            trial = self.trial(number, self.update(trial))
+            trial = self.trial(number, self.update(trial, start))
             yield trial
 
 

@@ -63,7 +63,7 @@ def test_learning_json_has_every_trial_and_the_run(learned):
     assert [trial["trial"] for trial in document["trials"]] == [0, 1, 2, 3]
     assert all(tuple(trial) == ("trial", *METRICS) for trial in document["trials"])
     assert (document["samples"], document["Ts"], document["stopped"]) == (1500, 1e-4, None)
-    assert document["settings"]["trials"] == 3 and document["settings"]["robustness_hz"] == 300.0
+    assert document["settings"]["trials"] == 3 and document["settings"]["robustness_hz"] == 500.0
     lines = [line for line in printed.splitlines() if line.startswith("trial ")]
     last = document["trials"][-1]["scan_max_abs_e"]
     assert len(lines) == 4 and lines[-1].startswith(f"trial 3: scan max |e| = {last * 1e9:.4g} nm")
@@ -78,10 +78,13 @@ def test_trial_0_is_the_run_of_the_spec(learned, tmp_path):
     assert {key: trial[key] for key in METRICS} == run
 
 
-def test_scan_max_error_falls_every_trial_on_the_model_plant(learned):
-    scan_max = [trial["scan_max_abs_e"] for trial in _document(learned[0])["trials"]]
-    assert np.all(np.diff(scan_max) < 0)
+def test_the_filtered_law_settles_at_once_on_the_model_plant(learned):
+    """On a plant equal to its model the first step removes what the filter lets it, and the
+    filtered law then stays where it is (it never rises: the learned part is filtered again each
+    trial, and nothing is left to learn below the cutoff)."""
+    scan_max = np.array([trial["scan_max_abs_e"] for trial in _document(learned[0])["trials"]])
     assert scan_max[1] < 0.2 * scan_max[0]
+    assert np.all(np.diff(scan_max[1:]) <= 1e-9 * scan_max[1])
 
 
 def test_the_plain_law_contracts_the_error_on_the_model_plant(unfiltered):
@@ -169,6 +172,6 @@ def test_a_trial_that_stops_keeps_the_trials_before(tmp_path, monkeypatch, capsy
 def test_check_says_what_learning_will_do_and_refuses_a_bad_key(capsys):
     mismatch = str(Path(__file__).resolve().parents[1] / "benchmarks/scenarios/paper_mismatch.toml")
     assert main(["check", mismatch]) == EXIT_OK
-    assert "learning: 20 trials replacing ff, robustness filter 300 Hz" in capsys.readouterr().out
+    assert "learning: 20 trials replacing ff, robustness filter 500 Hz" in capsys.readouterr().out
     assert main(["check", mismatch, "--set", "learning.robustness_hz=-1"]) == EXIT_BAD_INPUT
     assert "learning.robustness_hz: must be >= 0" in capsys.readouterr().err
