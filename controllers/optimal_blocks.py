@@ -50,6 +50,7 @@ def closed_loop_model(
         raise BuildError(
             "the optimal force is computed over the run: give the run's length", "sim.t_end", True
         )
+    _check_takes_place(wiring.blocks[plant], plant, model)
     width = wiring.blocks[input_path].output_widths()
     zero = Constant(value=np.zeros(sum(width.values())) if sum(width.values()) > 1 else 0.0)
     flat = with_blocks(wiring.flat, {plant: model, input_path: zero}, f"{wiring.flat.name} model")
@@ -61,6 +62,18 @@ def closed_loop_model(
             f"no signal {error!r} in the diagram; signals: {', '.join(system.signals)}", "error"
         )
     return system.lifted(f"{input_path}.y", error, compiled=True)
+
+
+def _check_takes_place(plant: Block, path: str, model: Block) -> None:
+    """The model must have the plant's input ports, to be wired where the plant is."""
+    have, take = sorted(plant.input_widths()), sorted(model.input_widths())
+    if have != take:
+        raise BuildError(
+            f"the model, a {model.type_name}, takes inputs {', '.join(take)}; {path} (a "
+            f"{plant.type_name or type(plant).__name__}) has {', '.join(have) or 'none'}: the "
+            "model of a beam plant takes its place",
+            "plant",
+        )
 
 
 @register

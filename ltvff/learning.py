@@ -173,7 +173,14 @@ class Learner:
         flat = system.layout.flat
         model = learning_model(self.settings, flat.blocks[plant])
         wiring = Wiring(flat, self.settings.feedforward, system.Ts, system.t_end)
-        return closed_loop_model(wiring, plant, model, self.settings.feedforward, self.study.error)
+        try:
+            return closed_loop_model(
+                wiring, plant, model, self.settings.feedforward, self.study.error
+            )
+        except BuildError as exc:
+            if exc.key in ("plant", "error"):
+                raise BuildError(exc.message, f"study.{exc.key}") from None
+            raise
 
     def replay(self) -> System:
         """The diagram with a table source in the feedforward block's place (built once)."""

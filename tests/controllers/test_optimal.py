@@ -141,6 +141,7 @@ def ff_optimal_diagram(**ff: object) -> Diagram:
         ({"error": "err.y"}, 0.05, "ff.error"),
         ({"input_weight": 0.0}, 0.05, "ff.input_weight"),
         ({"rate": 2}, 0.05, "ff.rate"),
+        ({"plant": "poi"}, 0.05, "ff.plant"),  # no beam: its model cannot take its place
     ],
 )
 def test_ff_optimal_refuses_what_it_cannot_compute(ff: dict, t_end: float | None, key: str) -> None:
