@@ -20,7 +20,6 @@ is left as it is, so that the content the model-based feedforward puts above the
 from __future__ import annotations
 
 import dataclasses
-import math
 import warnings
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -37,6 +36,7 @@ from controllers.optimal import Weights, optimal_input
 from controllers.optimal_blocks import STRUCTURE_OF_PLANT, closed_loop_model
 from ltvff.metrics import error_metrics
 from ltvff.study import ResolvedStudy, logged
+from ltvff.table_values import count, non_negative, text
 from plants.beam_blocks import BeamBlock
 from plants.modes_blocks import ModalBeam
 
@@ -78,39 +78,16 @@ def learning_settings(spec: Spec, feedforward: str | None) -> LearningSettings:
     model = table.get("model", DEFAULT_MODEL)
     if not isinstance(model, dict):
         raise BuildError("must be a table of modal_beam parameters", "learning.model")
-    robustness = _number(table, "robustness_hz", 500.0)  # 0: no filter
+    robustness = non_negative(table, "learning", "robustness_hz", 500.0)  # 0: no filter
     return LearningSettings(
-        trials=_count(table, "trials", default.trials, 0),
-        feedforward=_text(table, "feedforward", block),
-        step_weight=_number(table, "step_weight", default.step_weight),
-        rate_weight=_number(table, "rate_weight", default.rate_weight),
+        trials=count(table, "learning", "trials", default.trials, 0),
+        feedforward=str(text(table, "learning", "feedforward", block)),  # a string: checked
+        step_weight=non_negative(table, "learning", "step_weight", default.step_weight),
+        rate_weight=non_negative(table, "learning", "rate_weight", default.rate_weight),
         robustness_hz=robustness or None,
-        robustness_order=_count(table, "robustness_order", default.robustness_order, 1),
+        robustness_order=count(table, "learning", "robustness_order", default.robustness_order, 1),
         model={**DEFAULT_MODEL, **model},
     )
-
-
-def _count(table: Mapping[str, Any], key: str, default: int, least: int) -> int:
-    value = table.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, int) or value < least:
-        raise BuildError(f"must be an integer >= {least}, got {value!r}", f"learning.{key}")
-    return value
-
-
-def _number(table: Mapping[str, Any], key: str, default: float) -> float:
-    value = table.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise BuildError(f"must be a number, got {value!r}", f"learning.{key}")
-    if value < 0:
-        raise BuildError(f"must be >= 0, got {value!r}", f"learning.{key}")
-    return float(value)
-
-
-def _text(table: Mapping[str, Any], key: str, default: str) -> str:
-    value = table.get(key, default)
-    if not isinstance(value, str):
-        raise BuildError(f"must be a string, got {value!r}", f"learning.{key}")
-    return value
 
 
 def learning_model(settings: LearningSettings, plant: Block | None) -> ModalBeam:

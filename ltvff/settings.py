@@ -12,12 +12,12 @@ exaggeration = 2e5       # of the deflection in the recording
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from blocks import BuildError, Spec
+from ltvff.table_values import positive, text
 
 STUDY_KEYS = ("error", "feedforward", "setpoint", "scan_interval", "T_w", "plant", "exaggeration")
 
@@ -35,24 +35,6 @@ class StudySettings:
     plant: str | None
     exaggeration: float
     declared: bool = True
-
-
-def _string(table: Mapping[str, Any], key: str, default: str | None) -> str | None:
-    value = table.get(key, default)
-    if value is not None and not isinstance(value, str):
-        raise BuildError(f"must be a string, got {value!r}", f"study.{key}")
-    return value
-
-
-def _positive(table: Mapping[str, Any], key: str, default: float) -> float:
-    value = table.get(key, default)
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, int | float)
-        or not (math.isfinite(value) and value > 0)
-    ):
-        raise BuildError(f"must be a positive number, got {value!r}", f"study.{key}")
-    return float(value)
 
 
 def _scan_interval(table: Mapping[str, Any]) -> tuple[float, float] | None:
@@ -80,13 +62,13 @@ def study_settings(spec: Spec) -> StudySettings:
             raise BuildError(f"unknown key; valid: {', '.join(STUDY_KEYS)}", f"study.{key}")
     scan = _scan_interval(table)
     return StudySettings(
-        error=_string(table, "error", "err.y") or "err.y",
-        feedforward=_string(table, "feedforward", None),
-        setpoint=_string(table, "setpoint", None),
+        error=text(table, "study", "error", "err.y") or "err.y",
+        feedforward=text(table, "study", "feedforward", None),
+        setpoint=text(table, "study", "setpoint", None),
         scan_interval=scan,
-        T_w=_positive(table, "T_w", 0.01),
-        plant=_string(table, "plant", None),
-        exaggeration=_positive(table, "exaggeration", 1.0),
+        T_w=positive(table, "study", "T_w", 0.01),
+        plant=text(table, "study", "plant", None),
+        exaggeration=positive(table, "study", "exaggeration", 1.0),
         declared="study" in spec.data,
     )
 
