@@ -227,12 +227,12 @@ class Probe:
         self.perturbed_signals: set[tuple[int, int]] = set()
         perturbations, producers, self.input_names = self._perturbations(inputs)
         self.ys, self.output_names, read = self._outputs(outputs, perturbations)
-        blocks = self._state_blocks(states, perturbations, producers, read)
+        if step is not None and not (np.isfinite(step) and step > 0):
+            raise BuildError(f"step must be a positive number, got {step!r}", "step")
+        blocks = self._state_blocks(states, perturbations, read)
         self.xs, self.state_names = self._extended_state(blocks)
         self.exact = self._affine(perturbations, blocks)
-        self.step = FD_STEP if step is None and not self.exact else (step or 1.0)
-        if not (np.isfinite(self.step) and self.step > 0):
-            raise BuildError(f"step must be a positive number, got {step!r}", "step")
+        self.step = step if step is not None else (1.0 if self.exact else FD_STEP)
         self.n_w = sum(p.stop - p.start for p in perturbations)
         self.perturbed_slots = np.array(
             [j for p in perturbations for j in range(p.start, p.stop)], dtype=np.int64
@@ -256,10 +256,11 @@ class Probe:
         slot, offset = self.system.layout.n_signals, 0
         for name in inputs:
             (start, stop), readers, whole = self._perturbed(name)
+            again = whole and (start, stop) in self.perturbed_signals
+            if again or any(r in p.readers for p in perturbations for r in readers):
+                raise BuildError(f"input {name!r} is perturbed twice", "inputs")
             if whole:
                 self.perturbed_signals.add((start, stop))
-            if any(r in p.readers for p in perturbations for r in readers):
-                raise BuildError(f"input {name!r} is perturbed twice", "inputs")
             perturbations.append(Perturbation(start, stop, slot, offset, tuple(readers)))
             producers.append(self.graph.producer[start])
             names += _component_names(name, stop - start)
@@ -326,7 +327,6 @@ class Probe:
         self,
         states: str,
         perturbations: Sequence[Perturbation],
-        producers: Sequence[int],
         read: set[int],
     ) -> list[int]:
         """The blocks whose states the model keeps, in layout order."""
@@ -391,8 +391,9 @@ class Probe:
         n_dir = n_x + self.n_w
         require(samples * (n_dir + 1) * (n_x + n_y) * FLOAT_BYTES, "t_end", "the lifted models")
         sig, state, params = self._values_at(k)
-        sig0 = np.zeros(self.n_sig)
-        sig0[: sig.shape[0]] = sig[: self.system.layout.n_signals] if sig.shape[0] else 0.0
+        sig0 = np.zeros(self.n_sig)  # the signals, then the perturbations' slots
+        n = self.system.layout.n_signals
+        sig0[:n] = sig[:n]
         x_now = np.array([state[j] if j >= 0 else sig0[-1 - j] for j in self.xs])
         w_now = sig0[self.perturbed_slots] if self.n_w else np.zeros(0)
         steps = self.step * np.maximum(1.0, np.abs(np.concatenate([x_now, w_now])))

@@ -500,3 +500,18 @@ def test_delay_model_is_the_shift_register() -> None:
     assert_close(model.A[np.ix_(slots, slots)], np.diag([1.0, 0.0]), EXACT)
     assert_close(model.B[slots], np.array([[0.0], [1.0]]), EXACT)
     assert_close(model.C[:, slots], np.array([[0.0, 1.0]]), EXACT)
+
+
+@pytest.mark.parametrize("step", [0.0, -1e-3, float("nan")])
+def test_a_step_that_is_no_positive_number_is_refused(fanout_system: System, step: float) -> None:
+    with pytest.raises(BuildError) as error:
+        fanout_system.linearize("a.u", "a.y", step=step)
+    assert error.value.key == "step"
+
+
+@pytest.mark.parametrize("inputs", [["a.y", "a.y"], ["src.y", "a.u"]])
+def test_an_input_perturbed_twice_is_refused(fanout_system: System, inputs: list[str]) -> None:
+    """a.y is read by no block: the twice is the signal's, not its readers'."""
+    with pytest.raises(BuildError, match="perturbed twice") as error:
+        fanout_system.linearize(inputs, "b.y")
+    assert error.value.key == "inputs"
