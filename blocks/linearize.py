@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from .errors import BuildError, SimulationError
+from .errors import BuildError, SimulationError, listed
 from .layout import BlockLayout
 from .loop_cache import load_loop
 from .memory import FLOAT_BYTES, require
@@ -287,8 +287,8 @@ class Probe:
                     if name_ == port:
                         return (a, b), [(i, port)], False
         raise BuildError(
-            f"no input port or signal {name!r}; input ports: {_listed(self._input_ports())}; "
-            f"signals: {_listed(self.system.signals)}",
+            f"no input port or signal {name!r}; input ports: {listed(self._input_ports())}; "
+            f"signals: {listed(self.system.signals)}",
             "inputs",
         )
 
@@ -308,7 +308,7 @@ class Probe:
         for name in outputs:
             if name not in self.system.signals:
                 raise BuildError(
-                    f"no signal {name!r}; signals: {_listed(self.system.signals)}", "outputs"
+                    f"no signal {name!r}; signals: {listed(self.system.signals)}", "outputs"
                 )
             s = self.system.signals[name]
             start = s.start
@@ -456,12 +456,6 @@ def _names(names: str | Sequence[str]) -> list[str]:
 
 def _component_names(name: str, width: int) -> list[str]:
     return [name] if width == 1 else [f"{name}[{j}]" for j in range(width)]
-
-
-def _listed(names: Any, most: int = 12) -> str:
-    names = list(names)
-    shown = ", ".join(names[:most])
-    return shown + (f", ... ({len(names)} in all)" if len(names) > most else "")
 
 
 def _control_names(names: Sequence[str]) -> list[str]:

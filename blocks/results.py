@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .errors import LtvffError
+from .errors import LtvffError, listed
 from .files import atomic_write
 
 if TYPE_CHECKING:
@@ -57,10 +57,7 @@ class Results(Mapping[str, np.ndarray]):
 
     def __repr__(self) -> str:
         """Sizes and names, never the arrays: Results(3400 samples, Ts=0.0001 s, signals: ...)."""
-        names = list(self.signals)
-        shown = ", ".join(names[:_REPR_SIGNALS])
-        if len(names) > _REPR_SIGNALS:
-            shown += f", ... ({len(names)} in all)"
+        shown = listed(self.signals, _REPR_SIGNALS)
         Ts = self.metadata.get("Ts")
         step = f", Ts={Ts:g} s" if isinstance(Ts, int | float) else ""
         return f"Results({self.samples} samples{step}, signals: {shown or 'none'})"
