@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import warnings
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -29,16 +30,12 @@ METHODS = ("riccati", "dense")
 STRUCTURE_OF_PLANT = ("sensors", "display_points")  # copied to the model: the output widths
 
 
-def model_beam(model: DampedBeamParams, n_modes: int, plant: Block) -> ModalBeam:
-    """A modal beam with the beam and damping parameters of `model` and n_modes modes, with
-    the outputs of `plant` when it is a beam (so that the diagram's wires fit)."""
-    values: dict[str, Any] = {name: model.parameters[name] for name in DAMPED_BEAM_PARAMS}
+def modal_model(values: Mapping[str, Any], plant: Block | None) -> ModalBeam:
+    """A modal beam of these parameter values, with the outputs of `plant` (its sensors and
+    display points) unless the values give them, when it is a beam: the diagram's wires fit."""
     if isinstance(plant, BeamBlock):
-        values |= {name: plant.parameters[name] for name in STRUCTURE_OF_PLANT}
-    return ModalBeam(n_modes=n_modes, **values)
-
-
-DAMPED_BEAM_PARAMS = tuple(DampedBeamParams.declared_params())
+        values = {name: plant.parameters[name] for name in STRUCTURE_OF_PLANT} | dict(values)
+    return ModalBeam(**values)
 
 
 def closed_loop_model(
@@ -51,8 +48,8 @@ def closed_loop_model(
             "the optimal force is computed over the run: give the run's length", "sim.t_end", True
         )
     _check_takes_place(wiring.blocks[plant], plant, model)
-    width = wiring.blocks[input_path].output_widths()
-    zero = Constant(value=np.zeros(sum(width.values())) if sum(width.values()) > 1 else 0.0)
+    width = sum(wiring.blocks[input_path].output_widths().values())
+    zero = Constant(value=np.zeros(width) if width > 1 else 0.0)
     flat = with_blocks(wiring.flat, {plant: model, input_path: zero}, f"{wiring.flat.name} model")
     with warnings.catch_warnings():  # the model's own build repeats the diagram's warnings
         warnings.simplefilter("ignore")
@@ -123,7 +120,8 @@ class OptimalFeedforward(DampedBeamParams):
         if self.plant not in wiring.blocks:
             blocks = ", ".join(wiring.blocks)
             raise BuildError(f"no block {self.plant!r} in the diagram; blocks: {blocks}", "plant")
-        model = model_beam(self, self.n_modes, wiring.blocks[self.plant])
+        beam = {name: self.parameters[name] for name in DampedBeamParams.declared_params()}
+        model = modal_model(beam | {"n_modes": self.n_modes}, wiring.blocks[self.plant])
         lifted = closed_loop_model(wiring, self.plant, model, wiring.path, self.error)
         bound = copy.copy(self)
         weights = Weights(self.input_weight, self.rate_weight)

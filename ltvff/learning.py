@@ -33,11 +33,10 @@ from blocks.flatten import with_blocks
 from blocks.library.sources import Table
 from blocks.linearize import LiftedMap
 from controllers.optimal import Weights, optimal_input
-from controllers.optimal_blocks import STRUCTURE_OF_PLANT, closed_loop_model
+from controllers.optimal_blocks import closed_loop_model, modal_model
 from ltvff.metrics import error_metrics
 from ltvff.study import ResolvedStudy, logged
 from ltvff.table_values import count, non_negative, text
-from plants.beam_blocks import BeamBlock
 from plants.modes_blocks import ModalBeam
 
 LEARNING_KEYS = (
@@ -93,11 +92,8 @@ def learning_settings(spec: Spec, feedforward: str | None) -> LearningSettings:
 def learning_model(settings: LearningSettings, plant: Block | None) -> ModalBeam:
     """The modal beam of learning.model's values, with the outputs of `plant` when it is a
     beam (so that the diagram's wires fit); bad values keyed learning.model.*."""
-    values = dict(settings.model)
-    if isinstance(plant, BeamBlock):
-        values = {name: plant.parameters[name] for name in STRUCTURE_OF_PLANT} | values
     try:
-        return ModalBeam(**values)
+        return modal_model(settings.model, plant)
     except BuildError as exc:
         raise exc.at("learning.model") from None
 
