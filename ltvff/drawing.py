@@ -141,7 +141,7 @@ class Drawer(forking.ClosedOnExit):
 
     def __init__(self, processes: int | None = None) -> None:
         wanted = PROCESSES if processes is None else processes
-        count = min(wanted, os.cpu_count() or 1) if forking.FORKS else 0
+        count = min(wanted, os.cpu_count() or 1) if forking.fork_safe() else 0
         self._worker: BaseProcess | None = None
         self._drawings: list[Drawing] = []
         if count > 0:

@@ -119,7 +119,7 @@ class LoggerProcess(forking.ClosedOnExit):
         self._worker: BaseProcess | None = None
         self._connection: Connection | None = None
         self._used = False
-        if warm_up is not None and forking.FORKS:
+        if warm_up is not None and forking.fork_safe():
             # not a daemon: a job that ends early still waits for its recording to be written
             self._worker, self._connection = forking.start(_serve, warm_up, daemon=False)
 

@@ -1,8 +1,13 @@
 """Processes forked from the job's process to work beside it (ltvff.drawing,
-ltvff.forked_logger): on Linux only, where a fork starts at once with the job's modules.
+ltvff.forked_logger): on Linux only, where a fork starts at once with the job's modules, and
+only from a process a fork can copy safely (fork_safe).
 
-The job's process has no threads of its own when it forks, only numpy's BLAS workers, which a
-child rebuilds; Python 3.12's warning about forking a multi-threaded process is not for them.
+A forked child has only the thread that forked: a lock another thread held at the fork stays
+held in the child for ever. The job's process normally has no threads of its own, only the BLAS
+pools of numpy and scipy, which shut down for a fork and are rebuilt in the child (Python 3.12's
+warning about forking a multi-threaded process is not for them). A process that has started
+other threads (rerun's runtime, numba's parallel threading layer, a Python thread: a test
+process or a user's program calling ltvff) does its work in itself instead.
 """
 
 from __future__ import annotations
@@ -10,16 +15,37 @@ from __future__ import annotations
 import multiprocessing
 import os
 import sys
+import threading
 import warnings
 from collections.abc import Callable
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
 from typing import Any, Self
 
-# Opt-in (LTVFF_FORK_WORKERS=1, Linux only): a full suite run once hung with a forked recording
-# process blocked on a lock (a fork of a process with threads); until that is understood the
-# figures and the recording are made in the job's process by default.
-FORKS = sys.platform.startswith("linux") and os.environ.get("LTVFF_FORK_WORKERS") == "1"
+FORKS = sys.platform.startswith("linux") and os.environ.get("LTVFF_FORK_WORKERS") != "0"
+"""Forked workers allowed: on Linux, unless LTVFF_FORK_WORKERS=0."""
+
+THREADED_MODULES = ("rerun_bindings",)
+"""Extensions that start threads of their own when loaded (rerun: a Rust runtime and its
+allocator's background thread): a process that has loaded one is not forked."""
+
+
+def _numba_threads_started() -> bool:
+    """Whether numba's parallel threading layer (its worker threads) has been started."""
+    parallel = sys.modules.get("numba.np.ufunc.parallel")
+    return bool(getattr(parallel, "_is_initialized", False))
+
+
+def fork_safe() -> bool:
+    """Whether this process may fork a worker now: FORKS, and no thread but this one and the
+    BLAS pools (no other Python thread, no module of THREADED_MODULES loaded, numba's parallel
+    layer not started)."""
+    return (
+        FORKS
+        and threading.active_count() == 1
+        and not any(name in sys.modules for name in THREADED_MODULES)
+        and not _numba_threads_started()
+    )
 
 
 def _quietly(fork: Callable[[], Any]) -> Any:

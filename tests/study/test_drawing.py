@@ -5,6 +5,7 @@ process that never imports matplotlib or rerun (nor scipy.signal when no block n
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -37,16 +38,73 @@ def _tasks(out: Path) -> list[FigureTask]:
     ]
 
 
-def test_workers_draw_the_figures_this_process_draws(tmp_path: Path) -> None:
-    here, there = tmp_path / "here", tmp_path / "there"
+def draw_here_and_in_workers(folder: Path) -> None:
+    """Draw the tasks in this process and in two forked workers (which this process must be
+    able to fork: a fresh one); the files must be the same."""
+    here, there = folder / "here", folder / "there"
     here.mkdir()
     there.mkdir()
     with Drawer(processes=0) as drawer:
         assert drawer.draw(_tasks(here)) == [task.path for task in _tasks(here)]
     with Drawer(processes=2) as drawer:
+        assert drawer._worker is not None, "a fresh process must fork its drawing workers"
         assert drawer.draw(_tasks(there)) == [task.path for task in _tasks(there)]
     for name in ("a.png", "b.png", "c.png"):
         assert (here / name).read_bytes() == (there / name).read_bytes(), name
+
+
+def _in_a_fresh_process(code: str, env: dict[str, str] | None = None) -> str:
+    """What `code` prints, run by a fresh Python in the project (this test process may have
+    started threads, rerun's among them, that keep it from forking)."""
+    done = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env={**os.environ, **(env or {})},
+        cwd=Path(__file__).parents[2],
+    )
+    assert done.returncode == 0, done.stderr
+    return done.stdout
+
+
+def test_workers_draw_the_figures_this_process_draws(tmp_path: Path) -> None:
+    _in_a_fresh_process(
+        "from pathlib import Path; from tests.study.test_drawing import draw_here_and_in_workers; "
+        f"draw_here_and_in_workers(Path({str(tmp_path)!r}))"
+    )
+
+
+FORK_SAFETY = """
+import threading, time
+import numba, numpy, scipy.linalg
+from ltvff import forking
+numpy.linalg.solve(numpy.eye(300) + 1.0, numpy.ones(300))  # numpy's BLAS pool started
+scipy.linalg.solve(numpy.eye(300) + 1.0, numpy.ones(300))  # and scipy's
+print(forking.fork_safe())
+thread = threading.Thread(target=time.sleep, args=(0.3,))
+thread.start()
+print(forking.fork_safe())
+thread.join()
+print(forking.fork_safe())
+@numba.njit(parallel=True)
+def total(a):
+    s = 0.0
+    for i in numba.prange(a.size):
+        s += a[i]
+    return s
+total(numpy.ones(10))
+print(forking.fork_safe())
+"""
+
+
+def test_a_process_forks_only_without_threads_but_its_blas_pools() -> None:
+    """Forked while another thread held a lock, a child would wait for it for ever."""
+    assert _in_a_fresh_process(FORK_SAFETY).split() == ["True", "False", "True", "False"]
+    rerun = "import rerun; from ltvff import forking; print(forking.fork_safe())"
+    assert _in_a_fresh_process(rerun).split() == ["False"]
+    fresh = "from ltvff import forking; print(forking.fork_safe())"
+    assert _in_a_fresh_process(fresh, {"LTVFF_FORK_WORKERS": "0"}).split() == ["False"]
+    assert _in_a_fresh_process(fresh, {"LTVFF_FORK_WORKERS": ""}).split() == ["True"]
 
 
 @pytest.mark.parametrize("processes", [0, 2])
@@ -140,8 +198,8 @@ def _modules_after(args: list[str]) -> set[str]:
 def test_a_run_leaves_matplotlib_and_rerun_to_other_processes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """With the forked workers opted in (LTVFF_FORK_WORKERS=1)."""
-    monkeypatch.setenv("LTVFF_FORK_WORKERS", "1")
+    """The forked workers make them (LTVFF_FORK_WORKERS unset)."""
+    monkeypatch.delenv("LTVFF_FORK_WORKERS", raising=False)
     short = ["--set", "blocks.setpoint.distance=0.01", "--set", "sim.t_end=0.15"]
     modules = _modules_after(["run", *short, "--out", str(tmp_path)])
     assert not {m for m in modules if m.split(".")[0] in ("matplotlib", "rerun")}
@@ -152,7 +210,7 @@ def test_a_run_leaves_matplotlib_and_rerun_to_other_processes(
 def test_scipy_signal_is_imported_only_by_a_block_that_needs_it(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setenv("LTVFF_FORK_WORKERS", "1")  # the figures' own imports out of the count
+    monkeypatch.delenv("LTVFF_FORK_WORKERS", raising=False)  # the figures' imports elsewhere
     spec = tmp_path / "sines.toml"
     spec.write_text(
         'connect = ["src.y -> g.u"]\n'
