@@ -136,6 +136,25 @@ class System:
             self.simulator().advance(0)
             self.compile_s = time.perf_counter() - compiling
 
+    def compiled(self) -> System:
+        """This system with its loop compiled (or loaded from the cache): itself when it is;
+        for a system built with mode="python" (checked without a compile), a copy sharing its
+        layout, as a compiled build of the same diagram gives it."""
+        if self.mode == "compiled":
+            return self
+        started = time.perf_counter()
+        derived = copy.copy(self)
+        derived.mode = "compiled"
+        derived.loop, derived.digest, derived.loop_reused = load_loop(
+            self.source, self.layout.block_layouts, False, self.name
+        )
+        derived._warnings_of = {}
+        derived.build_s = self.build_s + time.perf_counter() - started
+        compiling = time.perf_counter()
+        derived.simulator().advance(0)
+        derived.compile_s = time.perf_counter() - compiling
+        return derived
+
     def skipped_signal(self, name: str) -> bool:
         """Whether signal `name` (an output or an exported alias of one) is an optional output
         the loop skips (see Block.optional_outputs)."""

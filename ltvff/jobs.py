@@ -74,12 +74,17 @@ def measure(
     settings: StudySettings,
     mode: str = "compiled",
     loggers: Callable[[ResolvedStudy], list[Logger]] | None = None,
+    checked: System | None = None,
 ) -> Outcome:
     """Build, run and measure one spec for its sim.t_end (refused before the build when it is
     missing or too many samples), its study resolved once against the build (the loggers made
-    from it); a numerical stop is an outcome, not an exception."""
+    from it); a numerical stop is an outcome, not an exception. `checked`: the spec's system
+    as check_run built it, compiled here instead of building the spec again."""
     samples = spec_samples(spec.sim())
-    system = spec.build(mode=mode)
+    if checked is None:
+        system = spec.build(mode=mode)
+    else:
+        system = checked.compiled() if mode == "compiled" else checked
     study = resolve_study(settings, system)
     outcome = Outcome(system=system, study=study)
     try:
@@ -142,12 +147,12 @@ def run_job(
         _check_viewer(rerun, spawn, connect)
     aside = rerun and not viewer  # the recording made by a process of its own
     with Drawer() as drawer, LoggerProcess(warm_up if aside else None) as recorder:
-        check_run(chosen)  # while the drawer and the recorder warm up
+        checked = check_run(chosen)  # while the drawer and the recorder warm up
         claim_folder(out, chosen.spec, "run", force)
         made: list[Logger] = []
         recording = out / "recording.rrd"
         loggers = _recording(recording, recorder, made) if rerun else None
-        outcome = measure(chosen.spec, study_settings(chosen.spec), mode, loggers)
+        outcome = measure(chosen.spec, study_settings(chosen.spec), mode, loggers, checked)
         results, study = outcome.results, outcome.study
         assert results is not None and study is not None
         if outcome.metrics is not None:
@@ -239,15 +244,15 @@ def _compare(
 ) -> dict[str, Any]:
     """compare_job's files and report, its figures drawn by `drawer`."""
     found = variants(spec)
-    for variant in found.values():
-        check_run(variant)
+    checked = {name: check_run(variant) for name, variant in found.items()}
     resolved = named(spec, spec.name, "sim.name")
     claim_folder(out, resolved, "compare", force)
     write_spec(out, resolved, "compare")
     outcomes: dict[str, Outcome] = {}
     for name, variant in found.items():
         report(f"{name}: running")
-        outcomes[name] = measure(variant.spec, study_settings(variant.spec), mode)
+        settings = study_settings(variant.spec)
+        outcomes[name] = measure(variant.spec, settings, mode, checked=checked[name])
     done = {name: o for name, o in outcomes.items() if o.metrics is not None}
     if not done:
         raise SimulationError(

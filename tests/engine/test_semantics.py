@@ -85,6 +85,19 @@ def test_python_mode_equals_compiled_mode():
     assert_same_results(compiled.run(samples=64), python.run(samples=64))
 
 
+def test_a_python_mode_system_compiled_runs_as_a_compiled_build():
+    """System.compiled(): what ltvff's jobs compile after checking a python-mode build."""
+    compiled, python = build_both(closed_loop(7.0), Ts)
+    assert compiled.compiled() is compiled
+    made = python.compiled()
+    assert (made.mode, python.mode) == ("compiled", "python")
+    assert made.digest == compiled.digest and made.loop is not python.loop
+    assert_same_results(compiled.run(samples=64), made.run(samples=64))
+    np.testing.assert_allclose(
+        made.run(samples=64)["plant.y"], 1 - (1 - 7.0 * Ts) ** np.arange(64), rtol=1e-12
+    )
+
+
 def test_delays_shift_by_k_samples():
     d = Diagram()
     d.add("src", "ramp", slope=1.0, initial=1.0)
