@@ -34,12 +34,14 @@ Answer = tuple[bool, Any]  # (True, None) or (False, the exception raised)
 
 @dataclass(frozen=True)
 class FigureTask:
-    """One figure to draw: the name of its drawing function in ltvff.figures, the arguments
+    """One figure to draw: the name of its drawing function in the DRAWINGS of `module`
+    (ltvff.figures, or another module of figures, imported where it is drawn), the arguments
     (arrays, numbers and text: a task crosses to a worker process) and the PNG file."""
 
     drawing: str
     args: tuple[Any, ...]
     path: Path
+    module: str = "ltvff.figures"
 
 
 Drawing = tuple[FigureTask, Path]  # a task and the temporary file it is drawn into
@@ -66,10 +68,10 @@ def _naming(exc: OSError, path: Path) -> OSError:
 
 def _shares(drawings: Sequence[Drawing], processes: int) -> list[list[int]]:
     """The drawings (indices) each process draws: the costliest first, each to the process
-    with the least to draw so far (ltvff.figures.COSTS)."""
+    with the least to draw so far (ltvff.figures.COSTS; 1 for a drawing it does not list)."""
     from ltvff.figures import COSTS
 
-    cost = [COSTS[task.drawing] for task, _ in drawings]
+    cost = [COSTS.get(task.drawing, 1.0) for task, _ in drawings]
     shares: list[list[int]] = [[] for _ in range(processes)]
     loads = [0.0] * processes
     for i in sorted(range(len(drawings)), key=lambda i: -cost[i]):

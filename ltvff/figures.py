@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import io
 from collections.abc import Callable, Mapping, Sequence
+from importlib import import_module
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -319,8 +320,10 @@ COSTS = {
 
 
 def figure_of(task: FigureTask) -> Figure:
-    """A task's figure: DRAWINGS[task.drawing] of its arguments."""
-    return DRAWINGS[task.drawing](*task.args)
+    """A task's figure: the DRAWINGS[task.drawing] of its module (this one's, or the one the
+    task names) of its arguments."""
+    drawings = DRAWINGS if task.module == __name__ else import_module(task.module).DRAWINGS
+    return drawings[task.drawing](*task.args)
 
 
 def draw(task: FigureTask, tmp: Path) -> None:

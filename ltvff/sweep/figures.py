@@ -8,9 +8,7 @@ axis says its unit: the metric's nm, a swept key's as its parameter declares it.
 from __future__ import annotations
 
 import math
-import re
-from collections.abc import Iterable, Mapping, Sequence
-from pathlib import Path
+from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -19,50 +17,18 @@ from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 from matplotlib.ticker import FormatStrFormatter, NullLocator
 
-from blocks import Spec
-from ltvff.figures import save
-from ltvff.overrides import block_params
+from .figure_plan import figure_shape
 
 if TYPE_CHECKING:
     from .job import SweepResult
 
-FIGURE = "sweep.png"
 NM = 1e9
 MAX_TICKS = 10
 PLAIN = FormatStrFormatter("%.3g")
-FIXED_UNITS = {"sim.Ts": "s", "sim.t_end": "s", "study.T_w": "s"}
-# A parameter's unit is the first bracket of its doc that ends a clause ("model resonance
-# [rad/s]; empty: ...", "area [m^4]: Table I's", "on [0, L] [m]"); "[0, L]" is no unit.
-DOC_UNIT = re.compile(r"\[([^\],]+)\](?=\s*(?:$|[;:(]))")
 
 
 def _label(metric: str) -> str:
     return f"{metric} [nm]"
-
-
-def doc_unit(doc: str) -> str | None:
-    """The unit a parameter's doc states (DOC_UNIT), or None when it states none."""
-    match = DOC_UNIT.search(doc)
-    return match.group(1) if match else None
-
-
-def key_unit(specs: Iterable[Spec], key: str) -> str | None:
-    """The unit of a swept key: sim and study times in s, a block parameter's from the doc of
-    the first of `specs` (the swept variants) that declares it; None when unknown."""
-    if key in FIXED_UNITS:
-        return FIXED_UNITS[key]
-    for spec in specs:
-        _, declared = block_params(spec, key)
-        param = (declared or {}).get(key.split(".")[-1])
-        if param is not None:
-            return doc_unit(param.doc)
-    return None
-
-
-def axis_units(specs: Iterable[Spec], keys: Iterable[str]) -> dict[str, str]:
-    """The known unit of each of `keys` (key_unit); unknown keys are left out."""
-    specs = list(specs)
-    return {key: unit for key in keys if (unit := key_unit(specs, key)) is not None}
 
 
 def _key_label(key: str, units: Mapping[str, str]) -> str:
@@ -247,20 +213,16 @@ def _bars(result: SweepResult) -> Figure:
 
 
 def sweep_figure(result: SweepResult, units: Mapping[str, str] | None = None) -> Figure | None:
-    """The figure that suits the sweep's shape, or None (3+ grid axes, 2 with random draws,
-    or no finished run); `units`: of the swept keys (axis_units), for the axis labels."""
-    units = units or {}
-    plan = result.plan
-    if not any(row["status"] == "ok" for row in result.rows):
-        return None
-    if not plan.grid:
-        return _scatter(result, units) if plan.random else _bars(result)
-    if len(plan.grid) == 1:
-        return _line(result, units)
-    return _heat_map(result, units) if len(plan.grid) == 2 and not plan.random else None
+    """The figure that suits the sweep's shape (figure_plan.figure_shape), or None; `units`:
+    of the swept keys (figure_plan.axis_units), for the axis labels."""
+    shape = figure_shape(result)
+    return None if shape is None else SHAPES[shape](result, units or {})
 
 
-def save_sweep_figure(result: SweepResult, units: Mapping[str, str] | None = None) -> Path | None:
-    """sweep.png in the sweep's folder, when the sweep has a figure."""
-    figure = sweep_figure(result, units)
-    return None if figure is None else save(figure, result.out / FIGURE)
+SHAPES: dict[str, Callable[[SweepResult, Mapping[str, str]], Figure]] = {
+    "line": _line,
+    "heat_map": _heat_map,
+    "scatter": _scatter,
+    "bars": lambda result, _: _bars(result),
+}
+DRAWINGS = {sweep_figure.__name__: sweep_figure}  # what ltvff.drawing draws of this module

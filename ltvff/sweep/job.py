@@ -16,6 +16,7 @@ import numpy as np
 
 from blocks import BuildError, LtvffError, Spec
 from blocks.system import versions
+from ltvff.drawing import Drawer
 from ltvff.metrics import METRIC_KEYS, METRIC_UNIT
 from ltvff.outputs import claim_folder, named, write_spec
 from ltvff.overrides import key_problem, override_lines, override_notes, refusals_text
@@ -25,6 +26,7 @@ from ltvff.variants import Variant, refuse_untaken
 
 from .compose import sweep_plan
 from .executors import Executor, Processes
+from .figure_plan import axis_units, sweep_figure_task
 from .keys import loop_signature, numeric_key, value_problem
 from .plan import SWEEP_KEYS, PlannedRun, RandomAxis, SweepPlan
 from .progress import SweepProgress
@@ -190,67 +192,64 @@ def run_sweep(
     `out` is checked first (claim_folder: a folder of another spec is refused, unless `force`,
     which starts it afresh); spec.toml is the spec with this plan as its [sweep].
     save_results: each run's results.npz in out/results/KEY.npz (a remote Dask cluster must
-    see the same folder)."""
-    started = time.perf_counter()
-    saved = Path(out).resolve() / RESULTS_FOLDER if save_results else None
-    base = SweepBase(spec, mode, saved)
-    plan = fitted_plan(base, plan)
-    swept = _swept(base, plan)
-    notes = override_notes(spec.overrides, swept)
-    for line in override_lines(note for note in notes if note["not_applied"]):
-        report(line)
-    executor = executor or Processes()
-    resolved = _resolved(spec, plan)
-    claim_folder(Path(out), resolved, "sweep", force, ignored=("sweep",))
-    store = SweepStore(Path(out), columns(plan, save_results))
-    finished = store.open(
-        {
-            "scenario": spec.name,
-            "source": spec.source,
-            "mode": mode,
-            "spec_digest": spec_digest(spec.data, mode),
-            "plan": plan.describe(),
-            "overrides": notes,
-            "units": UNITS,
-            "versions": versions(),
-            "spec": spec.data,
-        },
-        {run.key: run.index for run in plan.runs},
-        fresh=force,
-    )
-    write_spec(Path(out), resolved, "sweep")
-    todo = [run for run in plan.runs if run.key not in finished]
-    resumed = len(plan.runs) - len(todo)
-    if resumed:
-        report(f"{resumed} of {len(plan.runs)} runs already finished in {out}: skipped")
-    _warm(base, plan, todo)
-    meter = SweepProgress(len(todo), enabled=progress)
-    try:
-        if todo:
-            for row in executor.run(base, todo):
-                store.add(row)
-                meter.update(row)
-    finally:
-        meter.finish()
-        store.close()
-    rows = store.sorted_rows()
-    files = store.files()
-    result = SweepResult(
-        plan, rows, store.out, files, resumed, time.perf_counter() - started, executor.workers
-    )
-    from .figures import axis_units, save_sweep_figure
-
-    units = axis_units((v.spec for v in swept.values()), plan.keys)
-    figure = save_sweep_figure(result, units)
-    if figure is not None:
-        result.files.append(figure)
-    best = _write_best(base, plan, result)
-    if best is not None:
-        result.files.append(best)
-    else:
-        (result.out / BEST_SPEC).unlink(missing_ok=True)  # a previous sweep's best: not this one
-    report(summary(result))
-    return result
+    see the same folder). Its figure is drawn by a Drawer's worker, warmed up during the runs."""
+    with Drawer() as drawer:  # its worker warms up during the runs
+        started = time.perf_counter()
+        saved = Path(out).resolve() / RESULTS_FOLDER if save_results else None
+        base = SweepBase(spec, mode, saved)
+        plan = fitted_plan(base, plan)
+        swept = _swept(base, plan)
+        notes = override_notes(spec.overrides, swept)
+        for line in override_lines(note for note in notes if note["not_applied"]):
+            report(line)
+        executor = executor or Processes()
+        resolved = _resolved(spec, plan)
+        claim_folder(Path(out), resolved, "sweep", force, ignored=("sweep",))
+        store = SweepStore(Path(out), columns(plan, save_results))
+        finished = store.open(
+            {
+                "scenario": spec.name,
+                "source": spec.source,
+                "mode": mode,
+                "spec_digest": spec_digest(spec.data, mode),
+                "plan": plan.describe(),
+                "overrides": notes,
+                "units": UNITS,
+                "versions": versions(),
+                "spec": spec.data,
+            },
+            {run.key: run.index for run in plan.runs},
+            fresh=force,
+        )
+        write_spec(Path(out), resolved, "sweep")
+        todo = [run for run in plan.runs if run.key not in finished]
+        resumed = len(plan.runs) - len(todo)
+        if resumed:
+            report(f"{resumed} of {len(plan.runs)} runs already finished in {out}: skipped")
+        _warm(base, plan, todo)
+        meter = SweepProgress(len(todo), enabled=progress)
+        try:
+            if todo:
+                for row in executor.run(base, todo):
+                    store.add(row)
+                    meter.update(row)
+        finally:
+            meter.finish()
+            store.close()
+        rows = store.sorted_rows()
+        files = store.files()
+        result = SweepResult(
+            plan, rows, store.out, files, resumed, time.perf_counter() - started, executor.workers
+        )
+        units = axis_units((v.spec for v in swept.values()), plan.keys)
+        task = sweep_figure_task(result, units)
+        drawer.submit([] if task is None else [task])  # drawn while best.toml is written
+        best = _write_best(base, plan, result)
+        if best is None:  # a previous sweep's best is not this one's
+            (result.out / BEST_SPEC).unlink(missing_ok=True)
+        result.files += drawer.drawn() + ([] if best is None else [best])
+        report(summary(result))
+        return result
 
 
 def _plan_table(plan: SweepPlan) -> dict[str, Any]:

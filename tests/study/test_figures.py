@@ -16,7 +16,8 @@ from ltvff.cli import EXIT_OK, main
 from ltvff.drawing import FigureTask
 from ltvff.scenario import load_scenario, packaged_scenario
 from ltvff.settings import StudySettings, paper_study
-from ltvff.sweep.figures import axis_units, sweep_figure
+from ltvff.sweep.figure_plan import axis_units
+from ltvff.sweep.figures import sweep_figure
 from ltvff.sweep.job import SweepResult
 from ltvff.sweep.plan import GridAxis, SweepPlan
 from ltvff.variants import variants
