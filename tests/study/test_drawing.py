@@ -220,3 +220,14 @@ def test_scipy_signal_is_imported_only_by_a_block_that_needs_it(
     modules = _modules_after(["run", str(spec), "--no-rerun", "--out", str(tmp_path / "out")])
     assert "scipy.signal" not in modules and "matplotlib" not in modules
     assert (tmp_path / "out" / "signals.png").stat().st_size > 0
+
+
+def test_a_sweep_leaves_matplotlib_to_its_drawing_worker(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv("LTVFF_FORK_WORKERS", raising=False)
+    short = ["--set", "blocks.setpoint.distance=0.01", "--set", "sim.t_end=0.15"]
+    grid = ["--grid", "blocks.ff.omega_s=1500:2500:3"]
+    modules = _modules_after(["sweep", *grid, *short, "--out", str(tmp_path)])
+    assert "matplotlib" not in modules
+    assert (tmp_path / "sweep.png").stat().st_size > 0
