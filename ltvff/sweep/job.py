@@ -233,17 +233,16 @@ def run_sweep(
                 for row in executor.run(base, todo):
                     store.add(row)
                     meter.update(row)
+            elapsed = time.perf_counter() - started
+            rows = store.sorted_rows()
+            result = SweepResult(plan, rows, store.out, [], resumed, elapsed, executor.workers)
+            units = axis_units((v.spec for v in swept.values()), plan.keys)
+            task = sweep_figure_task(result, units)
+            drawer.submit([] if task is None else [task])  # drawn while the tables are written
         finally:
             meter.finish()
             store.close()
-        rows = store.sorted_rows()
-        files = store.files()
-        result = SweepResult(
-            plan, rows, store.out, files, resumed, time.perf_counter() - started, executor.workers
-        )
-        units = axis_units((v.spec for v in swept.values()), plan.keys)
-        task = sweep_figure_task(result, units)
-        drawer.submit([] if task is None else [task])  # drawn while best.toml is written
+        result.files = store.files()
         best = _write_best(base, plan, result)
         if best is None:  # a previous sweep's best is not this one's
             (result.out / BEST_SPEC).unlink(missing_ok=True)

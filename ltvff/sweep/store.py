@@ -48,7 +48,7 @@ class SweepStore:
         self.columns = list(columns)
         self.rows: dict[str, dict[str, Any]] = {}
         self._journal: io.TextIOWrapper | None = None
-        self._next_write = 0.0
+        self._next_write = time.monotonic() + REWRITE_EVERY_S  # a short sweep: at close()
 
     def open(
         self, manifest: dict[str, Any], plan: Mapping[str, int], fresh: bool = False
@@ -104,7 +104,8 @@ class SweepStore:
                 yield row
 
     def add(self, row: dict[str, Any]) -> None:
-        """Record a row: appended to the journal at once, tables rewritten every few seconds."""
+        """Record a row: appended to the journal at once, tables rewritten every few seconds
+        (from REWRITE_EVERY_S after the store is made; close() writes them last)."""
         assert self._journal is not None, "open() the store first"
         self.rows[row["key"]] = row
         self._journal.write(json.dumps(row) + "\n")
