@@ -72,6 +72,11 @@ class Block:
                 raise TypeError(f"{cls.__name__}: parameter name {name!r} is taken by Block")
 
     def __init__(self, rate: int = 1, **values: Any) -> None:
+        self._set_up(rate, values, {})
+
+    def _set_up(self, rate: Any, values: Mapping[str, Any], validated: Mapping[str, Any]) -> None:
+        """Set the rate and the parameters, `values` validated, the others taken from
+        `validated` (values of this type validated already) or their defaults; check them."""
         self.rate = _check_rate(rate)
         declared = self.declared_params()
         unknown = sorted(set(values) - set(declared))
@@ -82,6 +87,8 @@ class Block:
         for name, param in declared.items():
             if name in values:
                 resolved[name] = param.validate(values[name])
+            elif name in validated:
+                resolved[name] = validated[name]
             elif param.required:
                 raise BuildError(f"missing parameter {name!r} ({param.describe()})", name)
             else:
@@ -178,10 +185,15 @@ class Block:
         return plain
 
     def with_values(self, **changes: Any) -> Block:
-        """A new block of the same type with some parameter values changed."""
-        values = {**self.parameters, **changes}
+        """A new block of the same type with some parameter values changed, checked as its
+        constructor checks them; the values it keeps are not validated again (they are)."""
+        values = dict(changes)
         rate = values.pop("rate", self.rate)
-        return type(self)(rate=rate, **values)
+        if type(self).__init__ is not Block.__init__:  # a constructor of its own decides
+            return type(self)(rate=rate, **{**self.parameters, **values})
+        block = object.__new__(type(self))
+        block._set_up(rate, values, self.parameters)
+        return block
 
     def __repr__(self) -> str:
         shown = ", ".join(f"{k}={v!r}" for k, v in self.spec_values().items())

@@ -5,28 +5,96 @@ the advance, and the RK4 stages of the LTV inverses), so the sampled values on i
 enough: it needs the signals analytically. At build (Block.bind) it looks up the blocks
 wired into `ref` and `poi` and keeps their description in a Drivers: the setpoint's phase table,
 the POI block (its njit evaluator and trajectory), and the span of the run for the checks.
+
+Binding again for a new value of the block's own parameters (a sweep's runs) finds the same
+drivers: their phase table and the compliance along the POI over a check grid (a CheckGrid)
+are kept for the last few blocks driving them, keyed by those blocks (immutable: a changed
+value makes a new block) and by everything else they are computed from.
 """
 
 from __future__ import annotations
 
 import math
+import threading
+from collections import OrderedDict
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
-from typing import TypeVar
+from functools import cached_property
+from typing import Generic, TypeVar
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from blocks import Block, BuildError, Wiring
 from blocks.memory import FLOAT_BYTES, require
-from controllers.poi import FloatArray
+from controllers.feasibility import ComplianceAlong
+from controllers.poi import FloatArray, compliance_in_time
 from controllers.poi_blocks import PoiSource
 from controllers.setpoint import PhaseTable
 from controllers.setpoint_blocks import PlannedSetpoint
+from plants.compliance import StaticCompliance
 
 # Fewest points of a build-time check grid: resolves the POI however coarse the sampling.
 CHECK_POINTS = 2001
 CHECK_ARRAYS = 8  # arrays over the grid that a check holds at once (times, C, C', D, ...)
+KEPT = 8  # phase tables and check grids kept: a sweep binds one again per run, compare a few
+KEPT_POINTS = 2**18  # a longer check grid is not kept (4 arrays of it: 8 MiB)
 
 B = TypeVar("B", bound=Block)
+V = TypeVar("V")
+
+
+class _Recent(Generic[V]):
+    """The values last computed for the KEPT most recent keys. A key names the objects a value
+    is computed from by id(): the value must hold them, so that no other object takes their id
+    while it is kept."""
+
+    def __init__(self) -> None:
+        self._values: OrderedDict[Hashable, V] = OrderedDict()
+        self._lock = threading.Lock()  # runs of a sweep may bind in threads of one process
+
+    def get(self, key: Hashable, compute: Callable[[], V]) -> V:
+        """The value kept for `key`, or compute() kept for it."""
+        with self._lock:
+            if key in self._values:
+                self._values.move_to_end(key)
+                return self._values[key]
+            value = self._values[key] = compute()
+            if len(self._values) > KEPT:
+                self._values.popitem(last=False)
+            return value
+
+
+@dataclass(frozen=True, eq=False)
+class CheckGrid:
+    """A grid of times over a run with one model's compliance along one POI over it: what the
+    build-time checks of a feedforward block read, each part found when first asked and kept
+    with the grid for the binds that share it (Drivers.checks)."""
+
+    poi: PoiSource
+    model: StaticCompliance
+    times: FloatArray  # read-only
+
+    @cached_property
+    def compliance(self) -> ComplianceAlong:
+        """C(r_p(t)) along the POI's trajectory, with the least values the checks compare."""
+        return ComplianceAlong(self.model, self.poi.trajectory, self.times)
+
+    @cached_property
+    def rates(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """C, C', C'' at the grid's times (read-only)."""
+        rates = self.rates_at(self.times)
+        for array in rates:
+            array.setflags(write=False)
+        return rates
+
+    def rates_at(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """C, C', C'' at the times t, by the chain rule along the POI's r_p, r_p', r_p''."""
+        return compliance_in_time(self.model, *self.poi.states(t))
+
+
+_PHASE_TABLES: _Recent[tuple[PlannedSetpoint, PhaseTable]] = _Recent()
+_CHECK_GRIDS: _Recent[CheckGrid] = _Recent()
 
 
 @dataclass(frozen=True)
@@ -50,7 +118,7 @@ class Drivers:
 
     def times(self, until: float, dt: float) -> FloatArray:
         """A check grid on [0, until], no coarser than the block's sample time dt."""
-        n = max(CHECK_POINTS, math.ceil(until / dt) + 1)
+        n = _grid_points(until, dt)
         require(
             n * CHECK_ARRAYS * FLOAT_BYTES,
             "sim.t_end",
@@ -59,6 +127,26 @@ class Drivers:
             rooted=True,
         )
         return np.linspace(0.0, until, n)
+
+    def checks(self, model: StaticCompliance, until: float, dt: float) -> CheckGrid:
+        """The check grid `times(until, dt)` with the compliance of `model` along the POI: the
+        one kept for this POI block, a model equal to the bit and this grid when there is one
+        (its memory was checked when it was made)."""
+        poi, n = self.require_poi(), _grid_points(until, dt)
+
+        def made() -> CheckGrid:
+            times = self.times(until, dt)
+            times.setflags(write=False)
+            return CheckGrid(poi, model, times)
+
+        if n > KEPT_POINTS:
+            return made()
+        return _CHECK_GRIDS.get((id(poi), model.key, until, n), made)
+
+
+def _grid_points(until: float, dt: float) -> int:
+    """Points of the check grid on [0, until] at the block's sample time dt."""
+    return max(CHECK_POINTS, math.ceil(until / dt) + 1)
 
 
 def _driver(wiring: Wiring, port: str, kind: type[B], expected: str) -> B:
@@ -85,4 +173,10 @@ def bind_drivers(wiring: Wiring, uses_poi: bool) -> Drivers:
         if uses_poi
         else None
     )
-    return Drivers(reference.phase_table(wiring.Ts), poi, wiring.Ts, wiring.t_end)
+    return Drivers(_phase_table(reference, wiring.Ts), poi, wiring.Ts, wiring.t_end)
+
+
+def _phase_table(reference: PlannedSetpoint, Ts: float) -> PhaseTable:
+    """reference.phase_table(Ts) (read-only arrays), kept for the block."""
+    kept = _PHASE_TABLES.get((id(reference), Ts), lambda: (reference, reference.phase_table(Ts)))
+    return kept[1]

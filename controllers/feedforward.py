@@ -18,8 +18,9 @@ FloatArray = NDArray[np.float64]
 
 
 def compliance_coefficients(model: StaticCompliance) -> FloatArray:
-    """Coefficients of C(r) in ascending powers of r, for eval_compliance in kernels."""
-    return np.ascontiguousarray(model.polynomial.convert().coef, dtype=np.float64)
+    """Coefficients of C(r) in ascending powers of r, for eval_compliance in kernels: a copy of
+    the model's, converted once (kernel arrays belong to their run, which may set them)."""
+    return np.array(model.power_coefficients, dtype=np.float64)
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")

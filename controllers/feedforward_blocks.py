@@ -14,6 +14,7 @@ of that copy read them.
 from __future__ import annotations
 
 import copy
+from functools import cached_property
 from typing import ClassVar
 
 import numpy as np
@@ -21,7 +22,6 @@ import numpy as np
 from blocks import BuildError, Param, Wiring, kernel, register
 from blocks.deprecation import moved_names
 from controllers.drivers import Drivers, bind_drivers
-from controllers.feasibility import nominal_compliance
 from controllers.feedforward import (
     acceleration_feedforward,
     compliance_coefficients,
@@ -141,6 +141,11 @@ class CompliantFeedforward(Feedforward, BeamModel):
 
     def compliance(self) -> StaticCompliance:
         """C(r) of the modelled beam."""
+        return self._compliance
+
+    @cached_property
+    def _compliance(self) -> StaticCompliance:
+        """compliance(), found once per block (its values are fixed): a bind reads it thrice."""
         return compliance_model(self.beam())
 
 
@@ -183,8 +188,7 @@ class SnapLTIFeedforward(CompliantFeedforward):
         model = self.compliance()
         if self.r_nominal is not None:
             return float(model(float(self.r_nominal)))
-        times = drivers.times(drivers.span(), dt)
-        return nominal_compliance(model, times, drivers.require_poi().trajectory)
+        return drivers.checks(model, drivers.span(), dt).compliance.mean
 
     def driven_kernel_params(self, dt: float, drivers: Drivers) -> dict[str, np.ndarray]:
         C0 = self.nominal_compliance(drivers, dt)

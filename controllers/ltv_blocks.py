@@ -9,7 +9,9 @@ reference is still at rest then (checked). Building checks the law over every ti
 evaluate (D > 0, or C != 0), then the RK4 stability of its ODE there
 (controllers.stiffness.stiffest_point): substeps "auto" takes the fewest >= 4 that are stable
 (said in a warning when more than 4), a given count that is too few is refused, and so is a
-design that would need more than 10^4. At run time a force beyond divergence_ratio times the
+design that would need more than 10^4; what depends only on the drivers and the beam (C along
+the POI over the checked times, its least value) is found once for the runs of a sweep
+(controllers.drivers.CheckGrid). At run time a force beyond divergence_ratio times the
 rigid-body peak m max|a_d| is written as NaN, which stops the run naming this block's u.
 """
 
@@ -22,11 +24,10 @@ from typing import ClassVar, cast
 
 import numba
 import numpy as np
-from numpy.typing import NDArray
 
 from blocks import BuildError, Param, Wiring, register
-from controllers.drivers import Drivers
-from controllers.feasibility import check_compliance_invertible, check_feasibility
+from controllers.drivers import CheckGrid, Drivers
+from controllers.feasibility import check_feasibility_along, check_invertible_along
 from controllers.feedforward import eval_compliance, snap_feedforward
 from controllers.feedforward_blocks import TimeVaryingFeedforward
 from controllers.ltv import (
@@ -41,9 +42,9 @@ from controllers.ltv import (
     output_at,
     stage_of,
 )
-from controllers.poi import FloatArray, PoiEvaluator, compliance_in_time
+from controllers.poi import FloatArray, PoiEvaluator
 from controllers.setpoint import phase_row, phase_state_in
-from controllers.stiffness import RK4_MARGIN, Stiffness, inverse_eigenvalues, stiffest_point
+from controllers.stiffness import RK4_MARGIN, Stiffness, stiffest_point
 from plants.modes import beam_modes
 
 AUTO = "auto"  # substeps: chosen at build from the stiffness along the trajectory
@@ -162,10 +163,11 @@ class LTVInverseFeedforward(TimeVaryingFeedforward):
                 "ref",
             )
 
-    def check_times(self, drivers: Drivers) -> np.ndarray:
-        """A grid over every time the kernels evaluate: the run, plus the advance and a step."""
+    def check_grid(self, drivers: Drivers) -> CheckGrid:
+        """A grid over every time the kernels evaluate (the run, plus the advance and a step)
+        with the modelled compliance along the POI over it."""
         dt = self.rate * drivers.Ts
-        return drivers.times(drivers.span() + self.advance_time(dt) + dt, dt)
+        return drivers.checks(self.compliance(), drivers.span() + self.advance_time(dt) + dt, dt)
 
     def bind(self, wiring: Wiring) -> LTVInverseFeedforward:
         """Bound as every feedforward block, with the RK4 substeps it runs chosen for its run
@@ -184,15 +186,21 @@ class LTVInverseFeedforward(TimeVaryingFeedforward):
 
     def stiffness(self, drivers: Drivers) -> Stiffness:
         """Where along the run the inverse's ODE needs the most RK4 steps per sample, how many."""
-        poi, model, mass = drivers.require_poi(), self.compliance(), self.model_mass()
+        grid, mass = self.check_grid(drivers), self.model_mass()
         law, (omega_s, zeta_s) = self.law(), self.resonance()
 
-        def eigenvalues(times: FloatArray) -> NDArray[np.complex128]:
-            """Eigenvalues of the ODE's A(t) at the times, from C(r_p(t)) and its derivatives."""
-            C, Cd, Cdd = compliance_in_time(model, *poi.states(times))
-            return inverse_eigenvalues(*inverse_gains(law, C, Cd, Cdd, mass, omega_s, zeta_s))
+        def gains(
+            rates: tuple[FloatArray, FloatArray, FloatArray],
+        ) -> tuple[FloatArray, FloatArray]:
+            """k1, k2 of the ODE's A(t) from C(r_p(t)) and its derivatives."""
+            return inverse_gains(law, *rates, mass, omega_s, zeta_s)
 
-        return stiffest_point(eigenvalues, self.rate * drivers.Ts, self.check_times(drivers))
+        return stiffest_point(
+            lambda t: gains(grid.rates_at(t)),
+            self.rate * drivers.Ts,
+            grid.times,
+            gains(grid.rates),
+        )
 
     def choose_substeps(self, stiffness: Stiffness, dt: float) -> int:
         """The RK4 steps per sample (of dt) to run: as given, or auto; BuildError when the given
@@ -256,9 +264,7 @@ class ComplianceInverseFeedforward(LTVInverseFeedforward):
         """Eq. 6 divides by C: C(r_p(t)) must not reach zero over the run."""
         super().check_drivers(drivers)
         try:
-            check_compliance_invertible(
-                self.compliance(), self.check_times(drivers), drivers.require_poi().trajectory
-            )
+            check_invertible_along(self.check_grid(drivers).compliance)
         except ValueError as exc:
             raise BuildError(str(exc), "poi") from None
 
@@ -296,12 +302,8 @@ class ResonantFeedforward(LTVInverseFeedforward):
         """Feasibility (eq. 16): D = 1 + omega_s^2 m C(r_p(t)) > 0 over the run."""
         super().check_drivers(drivers)
         try:
-            check_feasibility(
-                self.compliance(),
-                self.model_mass(),
-                self.resonance()[0],
-                self.check_times(drivers),
-                drivers.require_poi().trajectory,
+            check_feasibility_along(
+                self.check_grid(drivers).compliance, self.model_mass(), self.resonance()[0]
             )
         except ValueError as exc:
             raise BuildError(str(exc), "omega_s") from None

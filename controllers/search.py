@@ -31,13 +31,22 @@ def refined_minimum(f: Trajectory, times: FloatArray) -> tuple[float, float]:
     """(t, f(t)) at the minimum of f over a dense time grid, refined between its neighbours."""
     values = f(times)
     i = int(np.argmin(values))
+    return refined_near(_scalar(f), times, i, values[i])
+
+
+def refined_near(
+    f_at: Callable[[float], float], times: FloatArray, i: int, value: float
+) -> tuple[float, float]:
+    """(t, f(t)) at the minimum of f between the neighbours of grid point i, the grid's least
+    (f = value there), or that point when refining finds nothing less; f_at(t) evaluates f at
+    one time."""
     lo, hi = times[max(i - 1, 0)], times[min(i + 1, times.size - 1)]
     refined = minimize_scalar(
-        _scalar(f), bounds=(lo, hi), method="bounded", options={"xatol": REFINE_XATOL}
+        f_at, bounds=(lo, hi), method="bounded", options={"xatol": REFINE_XATOL}
     )
-    if refined.fun < values[i]:
+    if refined.fun < value:
         return float(refined.x), float(refined.fun)
-    return float(times[i]), float(values[i])
+    return float(times[i]), float(value)
 
 
 def first_nonpositive(f: Trajectory, times: FloatArray, t_min: float) -> float:

@@ -20,7 +20,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from controllers.search import checked_times, refined_minimum
+from controllers.search import checked_times, refined_near
 
 FloatArray = NDArray[np.float64]
 
@@ -81,14 +81,15 @@ def _reach_table() -> tuple[FloatArray, FloatArray]:
 def tabulated_stability_radius(direction: ArrayLike) -> FloatArray:
     """rk4_stability_radius interpolated in a table of it: for scanning long trajectories."""
     angles, reach = _reach_table()
-    return np.interp(np.abs(np.angle(np.asarray(direction, dtype=np.complex128))), angles, reach)
+    z = np.asarray(direction, dtype=np.complex128)
+    return np.interp(np.abs(np.arctan2(z.imag, z.real)), angles, reach)
 
 
 def inverse_eigenvalues(k1: ArrayLike, k2: ArrayLike) -> NDArray[np.complex128]:
     """Eigenvalues k1/2 +- sqrt(k1^2/4 + k2) of A = [[0, 1], [k2, k1]], stacked: shape (2, ...)."""
     half = np.asarray(k1, dtype=np.float64) / 2.0
     root = np.sqrt(half * half + np.asarray(k2, dtype=np.float64) + 0j)
-    return np.stack([half + root, half - root])
+    return np.array([half + root, half - root])
 
 
 def rk4_steps_needed(
@@ -121,20 +122,86 @@ class Stiffness(NamedTuple):
         return max(1, math.ceil(self.steps))
 
 
+Gains = Callable[[FloatArray], tuple[FloatArray, FloatArray]]
+"""t -> (k1, k2) of an inverse's A(t) = [[0, 1], [k2, k1]] at the times t (any shape)."""
+
+
 def stiffest_point(
-    eigenvalues_at: Callable[[FloatArray], NDArray[np.complex128]], Ts: float, times: ArrayLike
+    gains_at: Gains,
+    Ts: float,
+    times: ArrayLike,
+    grid_gains: tuple[FloatArray, FloatArray] | None = None,
 ) -> Stiffness:
-    """The Stiffness of an inverse whose A(t) has eigenvalues_at(t) (shape (2, ...)), over a time
-    grid, its worst sample refined between its neighbours (where D or C comes closest to 0); the
-    grid is scanned with the tabulated radius, the worst point's steps are exact."""
+    """The Stiffness of an inverse whose A(t) has the gains (k1, k2) = gains_at(t), over a time
+    grid (grid_gains: those at its times, when known), its worst sample refined between its
+    neighbours (where D or C comes closest to 0); the grid is scanned with the tabulated radius,
+    the worst point's steps are exact."""
+    grid = checked_times(times)
+    k1, k2 = gains_at(grid) if grid_gains is None else grid_gains
 
-    def steps(t: FloatArray) -> FloatArray:
-        """Minus the steps per sample needed at the times t: minimised by refined_minimum."""
-        needed = rk4_steps_needed(eigenvalues_at(t), Ts, tabulated_stability_radius)
-        return -needed.max(axis=0)
+    def minus_steps(t: float) -> float:
+        """Minus the steps per sample needed at the time t: minimised by refined_near."""
+        lam = inverse_eigenvalues(*gains_at(np.asarray(t, dtype=float)))
+        return float(-rk4_steps_needed(lam, Ts, tabulated_stability_radius).max(axis=0))
 
-    t_worst, _ = refined_minimum(steps, checked_times(times))
-    lam = eigenvalues_at(np.array([t_worst]))[:, 0]
+    t_worst, _ = refined_near(minus_steps, grid, *_worst_sample(k1, k2, Ts))
+    lam = inverse_eigenvalues(*gains_at(np.array([t_worst])))[:, 0]
     needed = rk4_steps_needed(lam, Ts)
     worst = int(np.argmax(needed))
     return Stiffness(t_worst, complex(lam[worst]), float(needed[worst]))
+
+
+def _worst_sample(k1: FloatArray, k2: FloatArray, Ts: float) -> tuple[int, float]:
+    """(i, -steps) at the sample of the grid whose gains need the most RK4 steps (tabulated
+    radius), the first of equals, as a scan of every sample finds it: the same arithmetic, on
+    the samples that _may_be_worst leaves."""
+    scanned = _may_be_worst(k1, k2)
+    lam = inverse_eigenvalues(k1[scanned], k2[scanned])
+    minus_steps = -rk4_steps_needed(lam, Ts, tabulated_stability_radius).max(axis=0)
+    j = int(np.argmin(minus_steps))
+    return int(scanned[j]), float(minus_steps[j])
+
+
+_ROUNDING = 1e-9  # relative slack of the estimates below for their rounding: far above it
+_SPACINGS = 2  # table spacings added on each side of a range of directions, for rounding
+
+
+def _may_be_worst(k1: FloatArray, k2: FloatArray) -> NDArray[np.intp]:
+    """The samples, in order, whose steps may be the most: all but those that need fewer than
+    another one for certain (all when a gain is not finite or a size overflows).
+
+    A sample's steps are RK4_MARGIN Ts size / reach: size = |lambda| of its larger eigenvalue
+    with the positive real part dropped, reach the tabulated radius in its direction, which
+    lies between the least and the largest reach over the directions of the grid's samples. A
+    sample whose size over the least reach is below the largest size over the largest reach is
+    not the worst; of the others, whose reach is looked up, the worst is within rounding of the
+    largest estimate.
+    """
+    half = k1 / 2.0
+    discriminant = half * half + k2
+    root = np.sqrt(np.abs(discriminant))
+    complex_ = discriminant < 0.0  # lambda = half +- i root, else half +- root (the lesser)
+    kept = np.minimum(np.where(complex_, half, half - root), 0.0)
+    squared = kept * kept - np.where(complex_, discriminant, 0.0)  # size^2
+    largest = squared.max()
+    if not np.isfinite(largest):
+        return np.arange(squared.size)
+    # the direction pi/2 + atan(-Re / Im): pi (cot = inf) on the real axis and at rest
+    cot = np.divide(-kept, root, out=np.full(squared.shape, np.inf), where=complex_)
+    reach_range = _reach_range(float(cot.min()), float(cot.max()))
+    candidates = np.flatnonzero(squared >= largest * (reach_range * (1.0 - _ROUNDING)) ** 2)
+    kept, size = kept[candidates], np.sqrt(squared[candidates])
+    imag = np.where(complex_[candidates], root[candidates], 0.0)
+    direction = np.where(size > 0.0, np.abs(np.arctan2(imag, kept)), np.pi)
+    estimate = size / np.interp(direction, *_reach_table())
+    return candidates[estimate >= estimate.max() * (1.0 - _ROUNDING)]
+
+
+def _reach_range(steepest: float, flattest: float) -> float:
+    """The least over the largest tabulated reach over the directions pi/2 + atan(cot) of the
+    cotangents from the steepest to the flattest."""
+    angles, reach = _reach_table()
+    low = np.searchsorted(angles, np.pi / 2.0 + np.arctan(steepest)) - _SPACINGS
+    high = np.searchsorted(angles, np.pi / 2.0 + np.arctan(flattest)) + 1 + _SPACINGS
+    spanned = reach[max(int(low), 0) : int(high)]
+    return float(spanned.min() / spanned.max())

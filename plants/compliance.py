@@ -28,31 +28,60 @@ class StaticCompliance:
     polynomial: Polynomial
 
     @functools.cached_property
-    def _coefficients(self) -> tuple[FloatArray, ...]:
-        """The coefficients of C and of its derivatives up to the fourth, derived once: the
-        build-time searches evaluate them thousands of times."""
-        return tuple(self.polynomial.deriv(m).coef for m in range(5))
+    def _coefficients(self) -> tuple[tuple[float, ...], ...]:
+        """The coefficients of C and of its derivatives up to the fourth (and the zero beyond),
+        derived once: the build-time searches evaluate them thousands of times."""
+        derived = [self.polynomial.deriv(m).coef for m in range(5)]
+        return tuple(tuple(float(c) for c in coefficients) for coefficients in [*derived, [0.0]])
+
+    @functools.cached_property
+    def power_coefficients(self) -> FloatArray:
+        """The coefficients of C in ascending powers of r (read-only), converted once: every
+        bind of a feedforward block hands them to its kernels."""
+        coefficients = np.array(self.polynomial.convert().coef, dtype=np.float64)
+        coefficients.setflags(write=False)
+        return coefficients
+
+    @functools.cached_property
+    def key(self) -> tuple[bytes, ...]:
+        """The polynomial to the bit (coefficients, domain, window): equal keys, equal values
+        everywhere, for caches of what the model gives along a trajectory."""
+        polynomial = self.polynomial
+        arrays = (np.asarray(a) for a in (polynomial.coef, polynomial.domain, polynomial.window))
+        return tuple(part for a in arrays for part in (a.dtype.str.encode(), a.tobytes()))
 
     def __call__(self, r: ArrayLike, derivative: int = 0) -> FloatArray:
         """d^derivative C / dr^derivative at r (zero for derivative > 4)."""
         if derivative < 0:
             raise ValueError(f"derivative must be >= 0, got {derivative}")
-        coefficients = self._coefficients[derivative] if derivative < 5 else np.zeros(1)
-        return _horner(np.asarray(r, dtype=float), coefficients)
+        return np.asarray(_horner(_operand(r), self._coefficients[min(derivative, 5)]))
 
     def derivatives(self, r: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """C(r), C'(r) and C''(r), the inputs of the LTV feedforward."""
-        return self(r), self(r, 1), self(r, 2)
+        x, (C, C_r, C_rr) = _operand(r), self._coefficients[:3]
+        return (
+            np.asarray(_horner(x, C)),
+            np.asarray(_horner(x, C_r)),
+            np.asarray(_horner(x, C_rr)),
+        )
 
 
-def _horner(x: FloatArray, coefficients: FloatArray) -> FloatArray:
+def _operand(r: ArrayLike) -> FloatArray | np.float64:
+    """r as a float array, or as a float64 scalar when it is one number: the refinements of
+    the build-time searches evaluate single times, where scalar arithmetic is ten times
+    cheaper than arithmetic on 0-d arrays (and the same to the bit)."""
+    x = np.asarray(r, dtype=float)
+    return x[()] if x.ndim == 0 else x
+
+
+def _horner(x: FloatArray | np.float64, coefficients: tuple[float, ...]) -> FloatArray | np.float64:
     """numpy.polynomial.polynomial.polyval's Horner scheme, operation for operation (the same
     values to the bit), without its argument handling, which costs more than the arithmetic
-    at the sizes the build-time searches evaluate (tens of points, thousands of times)."""
+    at the sizes the build-time searches evaluate (single points, thousands of times)."""
     value = coefficients[-1] + x * 0
     for coefficient in coefficients[-2::-1]:
         value = coefficient + value * x
-    return np.asarray(value)
+    return value
 
 
 @functools.cache
