@@ -33,6 +33,12 @@ TABLE = {  # the loop's rows of the issue's speed table: the spec's overrides
     "one_substep_2_points_3_signals": FAST,
     "the_same_with_ff_none": (*FAST[1:], 'blocks.ff.type="ff_none"'),
 }
+TABLE_TARGETS_NS = {  # issue 12's targets for those rows [ns per sample]
+    "spec_as_shipped": 600.0,
+    "one_substep_2_points_3_signals": 350.0,
+    "the_same_with_ff_none": 200.0,
+}
+RATIO_TARGETS = {"engine_over_handwritten": 1.15, "engine_over_independent": 1.2}
 
 
 @pytest.fixture(scope="module")
@@ -144,6 +150,12 @@ def test_report_paper_loop_ratio(
         for n in SUBSTEPS
     }
     numbers["table_ns_per_sample"] = {row: ns[row] for row in TABLE}
+    numbers["targets"] = {"table_ns_per_sample": TABLE_TARGETS_NS, **RATIO_TARGETS}
+    numbers["meets_targets"] = all(ns[row] <= TABLE_TARGETS_NS[row] for row in TABLE) and all(
+        numbers[f"{n}_substeps"][ratio] <= bound
+        for n in SUBSTEPS
+        for ratio, bound in RATIO_TARGETS.items()
+    )
     numbers["samples"] = SAMPLES
     write_json(request.config.rootpath / RESULTS, numbers)
     with capsys.disabled():

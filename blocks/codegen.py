@@ -5,8 +5,8 @@ for each sample k = k0 .. k0+n-1 at t = k Ts it runs the output kernels in sched
 writes the logged columns, then runs the update kernels. Blocks at rate r run only where
 k % r == 0 and hold their outputs in between. An optional output (Block.optional_outputs)
 that no block reads and no log keeps is skipped: its kernel gets it as an empty array.
-After the outputs of each sample every other signal and every state (as the last updates
-left it, which the outputs just read) is summed, and the sum times 0 added into an
+Every state (as the last updates left it) is summed before the outputs of each sample read
+it, and every signal after the sample's updates, and each sum times 0 added into an
 accumulator (`seen`: 0 while all is finite, NaN from the first NaN or Inf on; a sum of huge
 finite values may overflow, a false alarm that the strict pass clears); one test of it and of
 the last states at the end of the chunk gives (3, n): some value was non-finite at some
@@ -48,11 +48,12 @@ def generate_source(
         "    for i in range(n):",
         "        k = k0 + i",
         "        t = k * Ts",
+        *(_accumulated("state", states) if check_every_sample else []),
         *output_calls(layouts, calls),
         *_strict_check("sig", signals, 1),
-        *(_accumulated(signals, states) if check_every_sample else []),
         *_log_lines(logged),
         *update_calls(layouts),
+        *(_accumulated("sig", signals) if check_every_sample else []),
         *_strict_check("state", states, 2),
         *_chunk_end(n_sig, n_state, check_every_sample),
     ]
@@ -173,18 +174,13 @@ def _strict_check(buffer: str, runs: Sequence[tuple[int, int]], status: int) -> 
     return [f"{_SAMPLE}if strict and ({tests or 'False'}):", f"{_SAMPLE}    return {status}, i"]
 
 
-def _accumulated(
-    signals: Sequence[tuple[int, int]], states: Sequence[tuple[int, int]]
-) -> list[str]:
-    """The sample's values summed into the accumulator in one pass after its outputs: states
-    read back right after the updates wrote them cost a stall (measured on the representative
-    loop: a 4 % check instead of 6 to 8 %)."""
-    return [
-        f"{_SAMPLE}accumulate_nonfinite(seen, {buffer}, {a}, {b})"
-        for buffer, runs in (("sig", signals), ("state", states))
-        for a, b in runs
-        if b > a
-    ]
+def _accumulated(buffer: str, runs: Sequence[tuple[int, int]]) -> list[str]:
+    """The runs of `buffer` summed into the accumulator: the states before the sample's
+    outputs, the signals after its updates. Both between the outputs and the updates cost
+    10 ns per sample more on the paper loop (295 instead of 285 at 1 RK4 substep, the
+    feedforward's libm calls after them), the states summed right after the updates wrote
+    them 1 ns more on the representative loop."""
+    return [f"{_SAMPLE}accumulate_nonfinite(seen, {buffer}, {a}, {b})" for a, b in runs if b > a]
 
 
 def _log_lines(logged: Sequence[tuple[int, int]]) -> list[str]:

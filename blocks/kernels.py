@@ -5,7 +5,8 @@ a loop costs ~2 ns) and calls to other njit functions taking arrays, and an `if`
 that uses arrays: on the error path of such a call and across such a branch numba keeps the
 reference counts of the kernel's arrays, two atomic operations per array and call (~200 ns in
 a kernel of 13 arrays). Write the loops in the kernel, use `assign`, which numba inlines, and
-helpers that are njit(inline="always").
+helpers that are njit(inline="always"). Of libm (glibc), a cos or sin right after an exp costs
+~25 ns more than after another cos: evaluate them in groups (plants.beam_kernels).
 """
 
 from __future__ import annotations

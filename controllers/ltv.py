@@ -244,7 +244,7 @@ def ltv_functions(poi: PoiEvaluator) -> LTVFunctions:
     function passed as an argument would be a run-time pointer, which numba cannot cache.
     """
     signals_from = _signals_along(poi)
-    step_from = _rk4_from(signals_from)
+    step_from = _rk4_from(poi)
 
     @numba.njit(error_model="numpy")
     def signals(inv: LTVInverse, t: float) -> Signals:
@@ -297,21 +297,29 @@ def _signals_along(poi: PoiEvaluator) -> Callable[[LTVInverse, float, int], tupl
     @inline
     def signals_from(inv: LTVInverse, t: float, row: int) -> tuple[Signals, int]:
         """(y_d''(t), C(t), C'(t), C''(t)) and the setpoint row holding t."""
-        times = inv.phase_times
-        row = phase_row(t, times, row)
-        ydd = phase_acceleration_in(t, times, inv.phase_states, inv.phase_snaps, row)
-        r, rd, rdd = poi(t, inv.poi_params)
-        C, C_r, C_rr = eval_compliance(inv.compliance, r)
-        Cd, Cdd = chain_rule(C_r, C_rr, rd, rdd)
-        return (ydd, C, Cd, Cdd), row
+        return signals_at(inv, t, row, poi(t, inv.poi_params))
 
     return signals_from
 
 
+@inline
+def signals_at(
+    inv: LTVInverse, t: float, row: int, at: tuple[float, float, float]
+) -> tuple[Signals, int]:
+    """signals_from at time t with the POI there, at = (r_p, r_p', r_p''), already evaluated."""
+    times = inv.phase_times
+    row = phase_row(t, times, row)
+    ydd = phase_acceleration_in(t, times, inv.phase_states, inv.phase_snaps, row)
+    r, rd, rdd = at
+    C, C_r, C_rr = eval_compliance(inv.compliance, r)
+    Cd, Cdd = chain_rule(C_r, C_rr, rd, rdd)
+    return (ydd, C, Cd, Cdd), row
+
+
 def _rk4_from(
-    signals_from: Callable[[LTVInverse, float, int], tuple[Signals, int]],
+    poi: PoiEvaluator,
 ) -> Callable[[LTVInverse, Stage, FloatArray, float, float, int, int], int]:
-    """step_from(inv, start, x, t, Ts, substeps, row) of the inverses whose signals are these."""
+    """step_from(inv, start, x, t, Ts, substeps, row) of the inverses along the POI `poi`."""
 
     @inline
     def step_from(
@@ -321,16 +329,20 @@ def _rk4_from(
         `start` the stage at t; the setpoint row reached is returned.
 
         Each distinct stage time is evaluated once (start, middle, end of a step; one step's
-        end is the next one's start): 2 substeps evaluations, the start being the output's."""
+        end is the next one's start): 2 substeps evaluations, the start being the output's.
+        A step evaluates its two POIs (libm's sin and cos) one after the other, before the
+        arithmetic of either: measured 480 instead of 526 ns per sample of the paper loop at
+        4 substeps, the same numbers."""
         law = law_of(inv)
         h = Ts / substeps
         x0, x1 = x[0], x[1]
         for i in range(substeps):
             ti = t + i * h
-            signal, row = signals_from(inv, ti + h / 2.0, row)
-            middle = stage_of(law, signal)
-            signal, row = signals_from(inv, ti + h, row)
-            end = stage_of(law, signal)
+            t_mid, t_next = ti + h / 2.0, ti + h
+            poi_mid, poi_next = poi(t_mid, inv.poi_params), poi(t_next, inv.poi_params)
+            at_mid, row = signals_at(inv, t_mid, row, poi_mid)
+            at_next, row = signals_at(inv, t_next, row, poi_next)
+            middle, end = stage_of(law, at_mid), stage_of(law, at_next)
             at_middle = forcing_of(law, middle)
             a0, a1 = rates_at(law, start, forcing_of(law, start), x0, x1)
             b0, b1 = rates_at(law, middle, at_middle, x0 + h / 2.0 * a0, x1 + h / 2.0 * a1)

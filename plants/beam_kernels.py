@@ -134,18 +134,53 @@ def modal_compliance_dot(
     coefficients come from plants.modes_blocks.compliance_coefficients. The first
     `one_exponential` modes (beta_i L <= ONE_EXPONENTIAL_LIMIT) hold H_i e^{-beta_i L} in
     `hyperbolic` and take one exponential, E = e^{beta_i r}: H_i e^{-beta_i L} (E + 1/E).
+
+    Four modes at a time, their four cosines first: libm's cosine right after an exponential
+    costs some 25 ns more (measured on the paper loop with ff_none: 182 instead of 317 ns per
+    sample); the terms are the same, summed in the same order.
     """
     acc = 0.0
-    for i in range(one_exponential):
-        b = beta[i]
-        e = np.exp(b * r)
-        acc += (hyperbolic[i] * (e + 1.0 / e) + trigonometric[i] * np.cos(b * r)) * x[offset + i]
-    below, above = r - length, -(r + length)
-    for i in range(one_exponential, beta.shape[0]):
-        b = beta[i]
-        hyperbolic_part = hyperbolic[i] * (np.exp(b * below) + np.exp(b * above))
-        acc += (hyperbolic_part + trigonometric[i] * np.cos(b * r)) * x[offset + i]
+    at = r, r - length, -(r + length)
+    n = beta.shape[0]
+    for k in range(n // 4):
+        i = 4 * k
+        c0, c1 = np.cos(beta[i] * r), np.cos(beta[i + 1] * r)
+        c2, c3 = np.cos(beta[i + 2] * r), np.cos(beta[i + 3] * r)
+        t0 = _modal_term(i, c0, at, beta, hyperbolic, trigonometric, one_exponential, x, offset)
+        t1 = _modal_term(i + 1, c1, at, beta, hyperbolic, trigonometric, one_exponential, x, offset)
+        t2 = _modal_term(i + 2, c2, at, beta, hyperbolic, trigonometric, one_exponential, x, offset)
+        t3 = _modal_term(i + 3, c3, at, beta, hyperbolic, trigonometric, one_exponential, x, offset)
+        acc = (((acc + t0) + t1) + t2) + t3
+    for i in range(n - n % 4, n):
+        cosine = np.cos(beta[i] * r)
+        acc += _modal_term(
+            i, cosine, at, beta, hyperbolic, trigonometric, one_exponential, x, offset
+        )
     return acc
+
+
+@inline
+def _modal_term(
+    i: int,
+    cosine: float,
+    at: tuple[float, float, float],
+    beta: np.ndarray,
+    hyperbolic: np.ndarray,
+    trigonometric: np.ndarray,
+    one_exponential: int,
+    x: np.ndarray,
+    offset: int,
+) -> float:
+    """c_i(r) x[offset + i] of modal_compliance_dot, given cos(beta_i r) and at = (r, r - L,
+    -(r + L)); the branch holds no array access (blocks.kernels)."""
+    r, below, above = at
+    b, h = beta[i], hyperbolic[i]
+    if i < one_exponential:
+        e = np.exp(b * r)
+        part = h * (e + 1.0 / e)
+    else:
+        part = h * (np.exp(b * below) + np.exp(b * above))
+    return (part + trigonometric[i] * cosine) * x[offset + i]
 
 
 @inline
