@@ -87,7 +87,8 @@ def after_a_sweep(base: Sequence[str], change: dict[str, Any]) -> tuple[Any, ...
     return bound_ff(lambda: system.with_values(change))
 
 
-STIFF = ["blocks.poi.r0=0.2", "blocks.ff.omega_s=9100.0"]  # tests/controllers/test_ltv_stiffness
+# the stiff design of tests/controllers/test_ltv_stiffness.py
+STIFF = ["blocks.poi.r0=0.2", "blocks.ff.omega_s=9100.0"]
 
 
 def stiff_from(t: float) -> Callable[[tuple[Any, ...]], bool]:
