@@ -1,7 +1,11 @@
 """The first `ltvff run --no-rerun` of the paper scenario in a new process, as a ratio to the
-floor of a new process (`python -c "import numpy"`): on an empty cache (everything compiles),
-as a new diagram of known blocks (their kernels cached, only the loop compiles), and warm (the
-loop loaded from the cache); with the compile seconds alone (metrics.json's compile_s).
+floor of a new process (`python -c "import numpy"`): on an empty cache (everything compiles:
+the kernels in this process and a fork of it, then the loop), the same without forks
+(LTVFF_FORK_WORKERS=0: one function after the other; ltvff's workers are off too, so only its
+compile_s compares), as a new diagram of known blocks (their kernels cached, only the loop
+compiles), and warm (the loop loaded from the cache); with the compile seconds alone
+(metrics.json's compile_s). The kernels' helpers are in numba's cache beside the sources, as
+after any first run of the installed package.
 
     python -m pytest benchmarks/test_compile_speed.py -q -s   # ~2 min; results/compile_speed.json
 
@@ -23,7 +27,7 @@ from typing import Any
 
 import pytest
 
-from blocks.loop_cache import CACHE_ENV
+from blocks.loop_cache import CACHE_ENV, FORK_ENV
 from blocks.system import versions
 from ltvff.metrics import write_json
 from ltvff.study import packaged_scenario
@@ -32,14 +36,17 @@ RESULTS = "benchmarks/results/compile_speed.json"
 ROOT = Path(__file__).resolve().parents[1]
 LTVFF = str(Path(sys.executable).with_name("ltvff"))  # the console script of this environment
 NOTICE = "ltvff: compiling the loop of diagram 'paper'"
-ROUNDS = {"floor": 5, "empty cache": 2, "kernels cached": 2, "warm": 3}
+ROUNDS = {"floor": 5, "empty cache": 2, "empty cache, no fork": 2, "kernels cached": 2, "warm": 3}
 
 Run = dict[str, Any]
 
 
-def timed(command: list[str], cache: Path) -> tuple[float, subprocess.CompletedProcess[str]]:
-    """Wall seconds of `command` in a new process using the cache folder `cache`."""
-    environment = {**os.environ, CACHE_ENV: str(cache)}
+def timed(
+    command: list[str], cache: Path, **environ: str
+) -> tuple[float, subprocess.CompletedProcess[str]]:
+    """Wall seconds of `command` in a new process using the cache folder `cache` (and the
+    environment variables `environ`)."""
+    environment = {**os.environ, CACHE_ENV: str(cache), **environ}
     started = time.perf_counter()
     done = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, env=environment)
     seconds = time.perf_counter() - started
@@ -60,12 +67,13 @@ class Folders:
         folder.mkdir(mode=0o700)
         return folder
 
-    def run(self, cache: Path) -> Run:
-        """`ltvff run --no-rerun` of the paper scenario with `cache`, into a new folder: wall
-        and compile seconds, whether it said that it compiled, and the cache folder."""
+    def run(self, cache: Path, **environ: str) -> Run:
+        """`ltvff run --no-rerun` of the paper scenario with `cache` (and the environment
+        variables `environ`), into a new folder: wall and compile seconds, whether it said
+        that it compiled, and the cache folder."""
         out = self.new()
         command = [LTVFF, "run", packaged_scenario(), "--no-rerun", "--out", str(out)]
-        seconds, done = timed(command, cache)
+        seconds, done = timed(command, cache, **environ)
         timing = json.loads((out / "metrics.json").read_text())["timing"]
         announced = NOTICE in done.stderr
         return {"wall_s": seconds, "compile_s": timing["compile_s"], "announced": announced}
@@ -114,6 +122,13 @@ def test_empty_cache(benchmark, folders, runs) -> None:
     assert all(run["announced"] for run in runs["empty cache"])
 
 
+def test_empty_cache_without_the_fork(benchmark, folders, runs) -> None:
+    """Everything compiles in one process, one function after the other."""
+    no_fork = {FORK_ENV: "0"}
+    bench(benchmark, runs, "empty cache, no fork", lambda: folders.run(folders.new(), **no_fork))
+    assert all(run["announced"] for run in runs["empty cache, no fork"])
+
+
 def test_kernels_cached(benchmark, folders, filled, runs) -> None:
     """A new diagram of known blocks: the kernels load from the cache, the loop compiles."""
 
@@ -160,4 +175,4 @@ def test_report_compile_speed(request: pytest.FixtureRequest, runs, capsys) -> N
     with capsys.disabled():
         print("\nfirst ltvff run of the paper scenario, seconds (fastest, slowest of the rounds):")
         for case, found in numbers.items():
-            print(f"  {case:15}", ", ".join(f"{key} {value}" for key, value in found.items()))
+            print(f"  {case:21}", ", ".join(f"{key} {value}" for key, value in found.items()))

@@ -17,10 +17,17 @@ output at sample k0+i, (2, i) a state updated at sample k0+i. (0, n): all finite
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Sequence
+from typing import Any
+
+from numba.core import types
+from numba.core.registry import cpu_target
 
 from .deprecation import moved
+from .kernels import nonfinite
 from .layout import BlockLayout
+from .records import record_type
 
 __getattr__ = moved(__name__, "blocks.loop_cache")  # deprecated here: loading and caching
 
@@ -44,7 +51,7 @@ def generate_source(
         "",
         "def run_chunk(k0, n, Ts, sig, state, params, log, strict):",
         *views(layouts, skipped_outputs(layouts, logged)),
-        "    seen = np.zeros(1)",
+        "    seen = 0.0",
         "    for i in range(n):",
         "        k = k0 + i",
         "        t = k * Ts",
@@ -167,10 +174,7 @@ def _strict_check(buffer: str, runs: Sequence[tuple[int, int]], status: int) -> 
 
     The strict tests, never true unless strict, also keep LLVM from transforming the loop
     into slower code (measured: 167 vs 210 ns/sample on the representative loop)."""
-    tests = " or ".join(
-        f"nonfinite({buffer}, {b})" if a == 0 else f"nonfinite({buffer}[{a}:], {b - a})"
-        for a, b in runs
-    )
+    tests = " or ".join(f"nonfinite({buffer}[{a}:{b}])" for a, b in runs)
     return [f"{_SAMPLE}if strict and ({tests or 'False'}):", f"{_SAMPLE}    return {status}, i"]
 
 
@@ -180,7 +184,9 @@ def _accumulated(buffer: str, runs: Sequence[tuple[int, int]]) -> list[str]:
     10 ns per sample more on the paper loop (295 instead of 285 at 1 RK4 substep, the
     feedforward's libm calls after them), the states summed right after the updates wrote
     them 1 ns more on the representative loop."""
-    return [f"{_SAMPLE}accumulate_nonfinite(seen, {buffer}, {a}, {b})" for a, b in runs if b > a]
+    return [
+        f"{_SAMPLE}seen = accumulate_nonfinite(seen, {buffer}, {a}, {b})" for a, b in runs if b > a
+    ]
 
 
 def _log_lines(logged: Sequence[tuple[int, int]]) -> list[str]:
@@ -203,8 +209,49 @@ def _chunk_end(n_sig: int, n_state: int, accumulated: bool) -> list[str]:
     the last states, unless strict: the strict tests have seen every value), or at the last
     one (the buffers themselves, when nothing was accumulated); else 0."""
     found = (
-        f"not strict and (nonfinite(seen, 1) or nonfinite(state, {n_state}))"
+        f"not strict and (seen != seen or nonfinite(state[:{n_state}]))"
         if accumulated
-        else f"nonfinite(sig, {n_sig}) or nonfinite(state, {n_state})"
+        else f"nonfinite(sig[:{n_sig}]) or nonfinite(state[:{n_state}])"
     )
     return [f"    if {found}:", "        return 3, n", "    return 0, n", ""]
+
+
+Call = tuple[Any, tuple[types.Type, ...]]  # an njit function and its argument types
+
+
+def loop_calls(layouts: Sequence[BlockLayout], loop_types: Sequence[types.Type]) -> list[Call]:
+    """Every njit function the loop of `layouts` calls, with the argument types it calls it
+    with, from the loop's own argument types (k0, n, Ts, sig, state, params, ...; the probe of
+    blocks.probe takes the same first six, sig and state copied): what compiling the loop
+    compiles them for, found without compiling it. Empty when the time is not a float64 (a
+    loop called with other types than System's)."""
+    k0, _, Ts, sig, state, params = loop_types[:6]
+    t = _typed(operator.mul, _typed(operator.add, k0, types.intp), Ts)
+    signals = _typed(operator.getitem, sig, types.slice2_type)
+    states = _typed(operator.getitem, state, types.slice2_type)
+    arrays = isinstance(signals, types.Array) and isinstance(states, types.Array)
+    if t != types.float64 or not arrays or not isinstance(params, types.BaseTuple):
+        return []
+    calls: list[Call] = []
+    for block in layouts:
+        p = _record(block.param_names, [params[slot] for slot in block.param_slots])
+        u = _record([port for port, _, _ in block.inputs], [signals] * len(block.inputs))
+        y = _record([port for port, _, _ in block.outputs], [signals] * len(block.outputs))
+        calls.append((block.output_kernel, (t, p, states, u, y)))
+        if block.update_kernel is not None:
+            calls.append((block.update_kernel, (t, p, states, u)))
+    calls += [(nonfinite, (values,)) for values in (signals, states)]
+    return list(dict.fromkeys(calls))
+
+
+def _typed(operation: Any, *args: types.Type) -> types.Type:
+    """The type numba gives `operation` applied to values of types `args` (none: no such)."""
+    found = cpu_target.typing_context.resolve_function_type(operation, args, {})
+    return types.none if found is None else found.return_type
+
+
+def _record(fields: Sequence[str], field_types: Sequence[types.Type]) -> types.Type:
+    """The type of a kernel's p, u or y: the namedtuple of declarations(), or ()."""
+    if not fields:
+        return types.Tuple(())
+    return types.BaseTuple.from_types(list(field_types), record_type(tuple(fields)))

@@ -5,12 +5,15 @@ a loop costs ~2 ns) and calls to other njit functions taking arrays, and an `if`
 that uses arrays: on the error path of such a call and across such a branch numba keeps the
 reference counts of the kernel's arrays, two atomic operations per array and call (~200 ns in
 a kernel of 13 arrays). Write the loops in the kernel, use `assign`, which numba inlines, and
-helpers that are njit(inline="always"). Of libm (glibc), a cos or sin right after an exp costs
-~25 ns more than after another cos: evaluate them in groups (plants.beam_kernels).
+helpers that are blocks.loop_cache.kernel_helper (LLVM inlines them, compiled once) or
+njit(inline="always") (numba inlines their IR, typed again at every call). Of libm (glibc), a
+cos or sin right after an exp costs ~25 ns more than after another cos: evaluate them in
+groups (plants.beam_kernels).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numba
@@ -21,15 +24,40 @@ from numba.extending import overload
 _INLINED: dict[Any, Any] = {}
 
 
+_UNWRAPPED = {"no_cpython_wrapper": True, "no_cfunc_wrapper": True}
+
+
+class LoopOnly(CPUDispatcher):
+    """An njit function for compiled code (the loop, its kernels), compiled without the
+    wrappers through which Python would call it: a Python wrapper unpacking p, u and y is a
+    third of a small kernel's compile. Called from Python, it runs as Python (its py_func),
+    as in a diagram's python mode. Its targetoptions are its body's: numba.jit(**them) compiles
+    the same function with the wrappers."""
+
+    def __init__(
+        self, py_func: Callable[..., Any], locals: Any = None, targetoptions: Any = None
+    ) -> None:
+        options = dict(targetoptions or {})
+        super().__init__(py_func, locals, {**options, **_UNWRAPPED})
+        self.targetoptions = options
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        return self.py_func(*args, **kwargs)
+
+
+def loop_only(py_func: Callable[..., Any], **options: Any) -> LoopOnly:
+    """`py_func` as a LoopOnly dispatcher with numba's target `options`."""
+    return LoopOnly(py_func, targetoptions=options)
+
+
 def inlined(kernel: Any) -> Any:
-    """The njit `kernel` as the loop calls it: compiled with forceinline, so that LLVM inlines
-    it into the loop. A call costs more than most kernels: every array of p, u, y and x goes
-    as 7 to 9 words (measured on the paper loop: 600 instead of 330 ns per sample)."""
-    if not isinstance(kernel, CPUDispatcher) or kernel.targetoptions.get("forceinline"):
+    """The njit `kernel` as the loop calls it: LoopOnly, compiled with forceinline, so that LLVM
+    inlines it into the loop. A call costs more than most kernels: every array of p, u, y and
+    x goes as 7 to 9 words (measured on the paper loop: 600 instead of 330 ns per sample)."""
+    if not isinstance(kernel, CPUDispatcher) or isinstance(kernel, LoopOnly):
         return kernel
     if kernel not in _INLINED:
-        options = {**kernel.targetoptions, "forceinline": True}
-        _INLINED[kernel] = numba.jit(**options)(kernel.py_func)
+        _INLINED[kernel] = loop_only(kernel.py_func, **kernel.targetoptions, forceinline=True)
     return _INLINED[kernel]
 
 
@@ -56,11 +84,11 @@ def _assign(dst, value):
 
 
 @numba.njit(inline="always")
-def accumulate_nonfinite(guard: np.ndarray, values: np.ndarray, start: int, stop: int) -> None:
-    """guard[0] += sum(values[start:stop]) * 0: guard stays 0 while every value it has seen
-    is finite and turns NaN at the first NaN or Inf (or at a sum that overflows, a false
-    alarm), so one check at the end covers every sample. One product by 0 per call and four
-    partial sums (as nonfinite): measured cheaper than a product and an accumulator per value."""
+def accumulate_nonfinite(seen: float, values: np.ndarray, start: int, stop: int) -> float:
+    """seen + sum(values[start:stop]) * 0: 0 while every value seen is finite, NaN from the
+    first NaN or Inf on (or from a sum that overflows, a false alarm), so one check at the end
+    covers every sample. One product by 0 per call and four partial sums (as nonfinite):
+    measured cheaper than a product and an accumulator per value."""
     s0 = s1 = s2 = s3 = 0.0
     j = start
     while j + 4 <= stop:
@@ -72,13 +100,13 @@ def accumulate_nonfinite(guard: np.ndarray, values: np.ndarray, start: int, stop
     while j < stop:
         s0 += values[j]
         j += 1
-    guard[0] += ((s0 + s1) + (s2 + s3)) * 0.0
+    return seen + ((s0 + s1) + (s2 + s3)) * 0.0
 
 
-@numba.njit
-def nonfinite(values: np.ndarray, n: int) -> bool:
-    """Whether values[:n] holds a NaN or an Inf: four independent sums of v * 0 (0 or NaN),
-    so the check costs about n/4 cycles instead of a serial chain of n additions."""
+def _nonfinite(values: np.ndarray) -> bool:
+    """Whether `values` holds a NaN or an Inf: four independent sums of v * 0 (0 or NaN), so
+    the check costs about n/4 cycles instead of a serial chain of n additions."""
+    n = values.shape[0]
     s0 = s1 = s2 = s3 = 0.0
     j = 0
     while j + 4 <= n:
@@ -92,6 +120,9 @@ def nonfinite(values: np.ndarray, n: int) -> bool:
         j += 1
     total = (s0 + s1) + (s2 + s3)
     return total != total
+
+
+nonfinite = loop_only(_nonfinite)  # the loop's checks: one compile for every slice it checks
 
 
 @numba.njit(inline="always")

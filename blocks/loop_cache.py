@@ -7,7 +7,10 @@ calls is cached too, in `kernels/`, under a digest of everything it reaches: a n
 known blocks compiles only its loop. The folder must be the user's alone (numba's files are
 pickles: loading one runs code); a damaged file costs a warning and a compile, an unwritable
 folder a warning and a run without the disk cache. Before numba compiles a loop (not when it
-loads one) `compile_notice` is told so in one line.
+loads one) `compile_notice` is told so in one line, and the kernels it calls that neither
+this process nor the disk cache holds are compiled in two processes, this one and a fork
+(when blocks.forks allows it). The kernels' helpers (kernel_helper) are kept in numba's own
+disk cache beside their sources, keyed on all they reach.
 """
 
 from __future__ import annotations
@@ -18,6 +21,8 @@ import glob
 import hashlib
 import linecache
 import os
+import signal
+import struct
 import sys
 import threading
 import warnings
@@ -39,10 +44,11 @@ from numba.core.caching import (
 )
 from numba.core.typing import signature
 
-from .codegen import generate_source
+from .codegen import Call, generate_source, loop_calls
 from .errors import LtvffError
 from .files import write_text_atomic
-from .fingerprint import fingerprint, importable
+from .fingerprint import fingerprint, importable, reachable_functions
+from .forks import forks_allowed, no_foreign_threads
 from .kernels import nonfinite
 
 if TYPE_CHECKING:
@@ -237,20 +243,48 @@ class _GuardedCache(FunctionCache):
                 path.unlink(missing_ok=True)
 
 
+class _ReachCache(_GuardedCache):
+    """numba's disk cache of a kernel helper, where cache=True keeps it (beside its source),
+    keyed also on everything the helper reaches and the numpy version: numba's own key covers
+    the helper's file alone, and a function it calls in another file may change."""
+
+    def _index_key(self, sig: Any, codegen: Any) -> tuple[Any, ...]:
+        reached = fingerprint(self._py_func)
+        return (*super()._index_key(sig, codegen), reached, np.__version__)
+
+
+def kernel_helper(function: Callable[..., Any]) -> Any:
+    """Decorator of a function that kernels call: njit with the kernels' IEEE errors and
+    forceinline, so that LLVM inlines it where numba would type an njit(inline="always")
+    helper again at every call and copy its IR there (measured: 1.2 s of the resonant
+    feedforward update's 2.8 s compile); compiled once per signature and kept in numba's disk
+    cache (_ReachCache), so a new cache folder or diagram does not compile it again. Inlined
+    before numba prunes reference counts, its calls keep none in the kernel, arrays or not
+    (tests/controllers/test_kernel_refcounts.py), and the loop runs as fast (measured)."""
+    helper = numba.njit(forceinline=True, error_model="numpy")(function)
+    with contextlib.suppress(RuntimeError):  # numba finds no folder for its files: uncached
+        helper._cache = _ReachCache(function)
+    return helper
+
+
 @dataclass(frozen=True)
 class _BeforeCompiling:
-    """What precedes numba's compile of the loop of `diagram`: the notice, and the disk caches
-    of the functions it calls, in the cache folder (None: uncached)."""
+    """What precedes numba's compile of the loop of `diagram`: the notice, the disk caches of
+    the functions it calls, in the cache folder (None: uncached), and their compile."""
 
     diagram: str
-    blocks: int
+    layouts: tuple[BlockLayout, ...]
     callees: tuple[Any, ...]
     folder: Path | None
 
-    def __call__(self, loop_cached: bool) -> None:
+    def __call__(self, loop_cached: bool, sig: Any) -> None:
         kept = self.folder if loop_cached else None
-        _notify(_compile_message(self.diagram, self.blocks, kept))
-        _cache_kernels(self.callees, _kernel_folder(self.folder))
+        _notify(_compile_message(self.diagram, len(self.layouts), kept))
+        kernels = _kernel_folder(self.folder)
+        _cache_kernels(self.callees, kernels)
+        if kernels is not None:
+            args, _ = sigutils.normalize_signature(sig)
+            _compile_beside(loop_calls(self.layouts, args))
 
 
 class _LoopCache(_GuardedCache):
@@ -265,7 +299,7 @@ class _LoopCache(_GuardedCache):
     def load_overload(self, sig: Any, target_context: Any) -> Any:
         found = super().load_overload(sig, target_context)
         if found is None:
-            self._before_compiling(loop_cached=True)
+            self._before_compiling(loop_cached=True, sig=sig)
         return found
 
 
@@ -276,7 +310,7 @@ class _Uncached(NullCache):
         self._before_compiling = before_compiling
 
     def load_overload(self, sig: Any, target_context: Any) -> None:
-        self._before_compiling(loop_cached=False)
+        self._before_compiling(loop_cached=False, sig=sig)
 
 
 class _KernelLocator(_CacheLocator):
@@ -333,6 +367,13 @@ class _KernelCache(_GuardedCache):
         found = super().load_overload(sig, target_context)
         return None if found is None else _retyped(found, sig)
 
+    def holds(self, sig: Any, codegen: Any) -> bool:
+        """Whether the index lists `sig` (an entry that fails to load is compiled then)."""
+        try:
+            return self._index_key(sig, codegen) in self._cache_file._load_index()
+        except Exception:  # a damaged index: loading it repairs it
+            return False
+
 
 def _types_text(sig: Any) -> str:
     """The argument types of `sig` as text, with the fields of each namedtuple among them."""
@@ -356,7 +397,7 @@ def _retyped(found: Any, sig: Any) -> Any:
 def _kernel_digest(kernel: Any) -> str:
     """Cache key of a kernel: everything it reaches, how it is compiled and cached, and the
     numba, numpy and Python versions."""
-    options = repr(sorted(kernel.targetoptions.items()))
+    options = repr((type(kernel).__qualname__, sorted(kernel.targetoptions.items())))
     reached = fingerprint(kernel, _cache_kernels)
     key = "\n".join([reached, options, numba.__version__, np.__version__, sys.version])
     return hashlib.sha256(key.encode()).hexdigest()[:24]
@@ -370,6 +411,72 @@ def _cache_kernels(functions: Sequence[Any], folder: Path | None) -> None:
             function._cache = _KernelCache(function.py_func, folder, _kernel_digest(function))
         elif isinstance(function._cache, _KernelCache):
             function._cache = NullCache()
+
+
+_MOST_TASKS = 2048  # 2-byte tokens in a pipe's smallest buffer (one page), written before reading
+
+
+def _may_fork() -> bool:
+    """Whether a fork may compile beside this process (blocks.forks: allowed, no foreign
+    thread), with two CPUs for this process."""
+    return forks_allowed() and len(os.sched_getaffinity(0)) > 1 and no_foreign_threads()
+
+
+def _compile_beside(calls: Sequence[Call]) -> None:
+    """Compile the `calls` missing from their kernel disk caches in this process and in a fork
+    of it, each process taking the next function from a pipe, the largest first: the fork's
+    land in the disk cache, where the loop's compile loads them. Errors are left to the loop's
+    compile, which reports them as it would have."""
+    tasks = _uncompiled(calls)[:_MOST_TASKS]
+    if len(tasks) < 2 or not _may_fork():
+        return
+    read, write = os.pipe()
+    os.write(write, b"".join(struct.pack("=H", i) for i in range(len(tasks))))
+    os.close(write)
+    try:
+        pid = os.fork()
+    except OSError:  # no process to spare: the loop's compile compiles them
+        os.close(read)
+        return
+    if pid == 0:  # the fork: leave without running exit handlers or flushing the parent's files
+        try:
+            _compile_taken(read, tasks)
+        finally:
+            os._exit(0)
+    try:
+        _compile_taken(read, tasks)
+    except BaseException:
+        os.kill(pid, signal.SIGKILL)
+        raise
+    finally:
+        os.close(read)
+        os.waitpid(pid, 0)
+
+
+def _uncompiled(calls: Sequence[Call]) -> list[list[Call]]:
+    """The calls a fork can share (through a kernel disk cache) that are neither in this process
+    nor on disk yet, grouped by function (one process writes each index file), the largest
+    function first (by the bytecode of all it reaches)."""
+    tasks: dict[int, list[Call]] = {}
+    for function, args in calls:
+        cache = function._cache
+        if not isinstance(cache, _KernelCache) or tuple(args) in function.overloads:
+            continue
+        if not cache.holds(args, function.targetctx.codegen()):
+            tasks.setdefault(id(function), []).append((function, args))
+    return sorted(tasks.values(), key=lambda task: -_bytecode_size(task[0][0]))
+
+
+def _bytecode_size(function: Any) -> int:
+    return sum(len(f.__code__.co_code) for f in reachable_functions(function))
+
+
+def _compile_taken(read: int, tasks: Sequence[Sequence[Call]]) -> None:
+    """Compile the tasks whose indices this process reads from the pipe `read`, till it is empty."""
+    while token := os.read(read, 2):
+        for function, args in tasks[struct.unpack("=H", token)[0]]:
+            with contextlib.suppress(Exception):  # the loop's compile meets it again, says so
+                function.compile(args)
 
 
 def _compile_message(name: str, blocks: int, folder: Path | None) -> str:
@@ -398,7 +505,7 @@ def _compiled_loop(source: str, layouts: Sequence[BlockLayout], digest: str, dia
     filename = str(path) if cached else f"<{name}>"
     module = _import_source(source, name, filename, _kernel_globals(layouts, False))
     loop = numba.njit(error_model="numpy")(module.run_chunk)
-    before = _BeforeCompiling(diagram, len(layouts), tuple(_callees(layouts)), folder)
+    before = _BeforeCompiling(diagram, tuple(layouts), tuple(_callees(layouts)), folder)
     return _with_disk_cache(loop, before) if cached else _without_disk_cache(loop, before)
 
 

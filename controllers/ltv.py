@@ -19,6 +19,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from blocks.loop_cache import kernel_helper
 from controllers.feedforward import eval_compliance
 from controllers.poi import PoiEvaluator, chain_rule
 from controllers.setpoint import bisected_row, phase_acceleration_in, phase_row
@@ -31,7 +32,7 @@ RESONANT = 1  # eq. 7-15, corrected k1, state [v, v']
 RESONANT_PRINTED_K1 = 2  # the paper's printed k1 (docs/model.md section 7.3), for comparison
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@kernel_helper
 def compliance_inverse_gains(C: float, Cd: float, Cdd: float, m: float) -> tuple[float, float]:
     """k1, k2 of eq. 6 written as u'' = k1 u' + k2 u + y_d''/C: -2 C'/C and -(1 + m C'')/(m C)."""
     return -(2.0 * Cd / C), -((1.0 + m * Cdd) / (m * C))
@@ -46,7 +47,7 @@ def compliance_inverse_rhs(
     return compliance_inverse_rates(k1, k2, ydd / C, u, ud)
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@kernel_helper
 def compliance_inverse_rates(
     k1: float, k2: float, forcing: float, u: float, ud: float
 ) -> tuple[float, float]:
@@ -54,7 +55,7 @@ def compliance_inverse_rates(
     return ud, k1 * ud + k2 * u + forcing
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@kernel_helper
 def resonant_gains(
     C: float,
     Cd: float,
@@ -90,7 +91,7 @@ def resonant_rhs(
     return resonant_rates(k1, k2, k3 * ydd, v, vd)
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@kernel_helper
 def resonant_rates(
     k1: float, k2: float, forcing: float, v: float, vd: float
 ) -> tuple[float, float]:
@@ -116,7 +117,7 @@ def resonant_output(
     return resonant_output_of(v, vd, ydd, k1, k2, k3, omega_s, zeta_s)
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@kernel_helper
 def resonant_output_of(
     v: float, vd: float, ydd: float, k1: float, k2: float, k3: float, omega_s: float, zeta_s: float
 ) -> float:
@@ -170,18 +171,19 @@ class InverseLaw(NamedTuple):
 # resonant inverse, C for the compliance inverse, whose input is y_d''/C) and y_d''.
 Stage = tuple[float, float, float, float]
 
-# Inlined into the calling kernel: no call boundary, on whose error path numba would keep the
-# reference counts of every array the kernel holds (scalars only cross the law's branches).
+# Inlined into the calling kernel as numba IR (the closures over a POI evaluator, which numba's
+# disk cache cannot key; the others are blocks.loop_cache.kernel_helper): no call boundary, on
+# whose error path numba would keep the reference counts of every array the kernel holds.
 inline = numba.njit(inline="always", error_model="numpy")
 
 
-@inline
+@kernel_helper
 def law_of(inv: LTVInverse) -> InverseLaw:
     """The law and constants of an inverse."""
     return InverseLaw(inv.law, inv.mass, inv.omega_s, inv.zeta_s)
 
 
-@inline
+@kernel_helper
 def stage_of(law: InverseLaw, signal: Signals) -> Stage:
     """The law's gains at one time from its signals there (docs/model.md sections 4.4-4.5)."""
     ydd, C, Cd, Cdd = signal
@@ -193,14 +195,14 @@ def stage_of(law: InverseLaw, signal: Signals) -> Stage:
     return k1, k2, k3, ydd
 
 
-@inline
+@kernel_helper
 def forcing_of(law: InverseLaw, stage: Stage) -> float:
     """The input term of x1' at a stage: y_d''/C (compliance inverse) or k3 y_d''."""
     _, _, g, ydd = stage
     return ydd / g if law.law == COMPLIANCE_INVERSE else g * ydd
 
 
-@inline
+@kernel_helper
 def rates_at(
     law: InverseLaw, stage: Stage, forcing: float, x0: float, x1: float
 ) -> tuple[float, float]:
@@ -210,7 +212,7 @@ def rates_at(
     return resonant_rates(stage[0], stage[1], forcing, x0, x1)
 
 
-@inline
+@kernel_helper
 def output_at(law: InverseLaw, stage: Stage, x0: float, x1: float) -> float:
     """The feedforward force from the inverse's state (x0, x1) at a stage: u = x0 for eq. 6,
     eq. 15's output for the resonant inverse."""
@@ -302,7 +304,7 @@ def _signals_along(poi: PoiEvaluator) -> Callable[[LTVInverse, float, int], tupl
     return signals_from
 
 
-@inline
+@kernel_helper
 def signals_at(
     inv: LTVInverse, t: float, row: int, at: tuple[float, float, float]
 ) -> tuple[Signals, int]:

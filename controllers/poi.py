@@ -15,6 +15,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from blocks.loop_cache import kernel_helper
 from plants.compliance import StaticCompliance
 
 FloatArray = NDArray[np.float64]
@@ -24,7 +25,7 @@ R0 = 0.1
 OMEGA = 12.5 * math.pi
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@kernel_helper
 def poi_cosine_values(t: float, r0: float, w: float) -> tuple[float, float, float]:
     """r_p, r_p' and r_p'' of r_p(t) = r0 (1 - cos(w t)), allocation-free for kernels."""
     c, s = np.cos(w * t), np.sin(w * t)
@@ -55,7 +56,7 @@ def poi_position(t: ArrayLike, r0: float = R0, w: float = OMEGA) -> FloatArray:
     return poi_cosine_array(t, r0, w)[0]
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@kernel_helper
 def chain_rule(C_r: float, C_rr: float, rd: float, rdd: float) -> tuple[float, float]:
     """Time derivatives C' = C_r r' and C'' = C_rr r'^2 + C_r r'' along r(t)."""
     return C_r * rd, C_rr * rd * rd + C_r * rdd

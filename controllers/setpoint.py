@@ -30,6 +30,8 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from blocks.loop_cache import kernel_helper
+
 FloatArray = NDArray[np.float64]
 PhaseTable = tuple[FloatArray, FloatArray, FloatArray]
 
@@ -49,7 +51,7 @@ _NEGLIGIBLE = 1e-12
 _NEWTON_ITERATIONS = 100
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@kernel_helper
 def advance_state(
     p0: float, v0: float, a0: float, j0: float, snap: float, dt: float
 ) -> tuple[float, float, float, float]:
@@ -64,7 +66,7 @@ def advance_state(
 inline = numba.njit(inline="always", error_model="numpy")
 
 
-@inline
+@kernel_helper
 def phase_row(t: float, times: FloatArray, start: int) -> int:
     """The row of a phase table holding time t (the last with times[k] <= t, clipped to the
     table), searched from row `start`: a few steps when t moved little since `start` was found.
@@ -87,7 +89,7 @@ def bisected_row(t: float, times: FloatArray) -> int:
     return np.searchsorted(times, min(max(t, times[0]), times[-1]), side="right") - 1
 
 
-@inline
+@kernel_helper
 def phase_state_in(
     t: float, times: FloatArray, states: FloatArray, snaps: FloatArray, k: int
 ) -> tuple[float, float, float, float, float]:

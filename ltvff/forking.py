@@ -14,38 +14,22 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-import sys
-import threading
 import warnings
 from collections.abc import Callable
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
 from typing import Any, Self
 
-FORKS = sys.platform.startswith("linux") and os.environ.get("LTVFF_FORK_WORKERS") != "0"
-"""Forked workers allowed: on Linux, unless LTVFF_FORK_WORKERS=0."""
+from blocks.forks import forks_allowed, no_foreign_threads
 
-THREADED_MODULES = ("rerun_bindings",)
-"""Extensions that start threads of their own when loaded (rerun: a Rust runtime and its
-allocator's background thread): a process that has loaded one is not forked."""
-
-
-def _numba_threads_started() -> bool:
-    """Whether numba's parallel threading layer (its worker threads) has been started."""
-    parallel = sys.modules.get("numba.np.ufunc.parallel")
-    return bool(getattr(parallel, "_is_initialized", False))
+FORKS = forks_allowed()
+"""Forked workers allowed: on Linux, unless LTVFF_FORK_WORKERS=0 (blocks.forks)."""
 
 
 def fork_safe() -> bool:
     """Whether this process may fork a worker now: FORKS, and no thread but this one and the
-    BLAS pools (no other Python thread, no module of THREADED_MODULES loaded, numba's parallel
-    layer not started)."""
-    return (
-        FORKS
-        and threading.active_count() == 1
-        and not any(name in sys.modules for name in THREADED_MODULES)
-        and not _numba_threads_started()
-    )
+    BLAS pools (blocks.forks.no_foreign_threads)."""
+    return FORKS and no_foreign_threads()
 
 
 def _quietly(fork: Callable[[], Any]) -> Any:

@@ -12,6 +12,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from blocks.loop_cache import kernel_helper
+
 # Inlined into the calling kernel at numba IR level: no call boundary, so no reference counting
 # of the array arguments per call (~10 ns each, the engine's measurement in blocks.kernels).
 inline = numba.njit(inline="always")
@@ -103,7 +105,7 @@ def columns_dot(
             out[m] += columns[i, m] * weight
 
 
-@inline
+@kernel_helper
 def on_beam(r: float, length: float) -> float:
     """r clipped to [0, L] when within 1e-12 L of it; NaN farther off (stops the run, named)."""
     tolerance = 1e-12 * length
@@ -117,7 +119,7 @@ def on_beam(r: float, length: float) -> float:
 ONE_EXPONENTIAL_LIMIT = 300.0
 
 
-@inline
+@kernel_helper
 def modal_compliance_dot(
     r: float,
     length: float,
@@ -141,46 +143,42 @@ def modal_compliance_dot(
     """
     acc = 0.0
     at = r, r - length, -(r + length)
-    n = beta.shape[0]
+    n, ones = beta.shape[0], one_exponential
     for k in range(n // 4):
         i = 4 * k
         c0, c1 = np.cos(beta[i] * r), np.cos(beta[i + 1] * r)
         c2, c3 = np.cos(beta[i + 2] * r), np.cos(beta[i + 3] * r)
-        t0 = _modal_term(i, c0, at, beta, hyperbolic, trigonometric, one_exponential, x, offset)
-        t1 = _modal_term(i + 1, c1, at, beta, hyperbolic, trigonometric, one_exponential, x, offset)
-        t2 = _modal_term(i + 2, c2, at, beta, hyperbolic, trigonometric, one_exponential, x, offset)
-        t3 = _modal_term(i + 3, c3, at, beta, hyperbolic, trigonometric, one_exponential, x, offset)
-        acc = (((acc + t0) + t1) + t2) + t3
+        t0 = _modal_term(i < ones, c0, at, beta[i], hyperbolic[i], trigonometric[i])
+        t1 = _modal_term(i + 1 < ones, c1, at, beta[i + 1], hyperbolic[i + 1], trigonometric[i + 1])
+        t2 = _modal_term(i + 2 < ones, c2, at, beta[i + 2], hyperbolic[i + 2], trigonometric[i + 2])
+        t3 = _modal_term(i + 3 < ones, c3, at, beta[i + 3], hyperbolic[i + 3], trigonometric[i + 3])
+        j = offset + i
+        acc = (((acc + t0 * x[j]) + t1 * x[j + 1]) + t2 * x[j + 2]) + t3 * x[j + 3]
     for i in range(n - n % 4, n):
         cosine = np.cos(beta[i] * r)
-        acc += _modal_term(
-            i, cosine, at, beta, hyperbolic, trigonometric, one_exponential, x, offset
-        )
+        term = _modal_term(i < ones, cosine, at, beta[i], hyperbolic[i], trigonometric[i])
+        acc += term * x[offset + i]
     return acc
 
 
-@inline
+@kernel_helper
 def _modal_term(
-    i: int,
+    one_exponential: bool,
     cosine: float,
     at: tuple[float, float, float],
-    beta: np.ndarray,
-    hyperbolic: np.ndarray,
-    trigonometric: np.ndarray,
-    one_exponential: int,
-    x: np.ndarray,
-    offset: int,
+    beta: float,
+    hyperbolic: float,
+    trigonometric: float,
 ) -> float:
-    """c_i(r) x[offset + i] of modal_compliance_dot, given cos(beta_i r) and at = (r, r - L,
-    -(r + L)); the branch holds no array access (blocks.kernels)."""
+    """c_i(r) of modal_compliance_dot from its mode's numbers, given cos(beta_i r) and at = (r,
+    r - L, -(r + L)): one exponential or two (a scalar helper: the branch is not the kernel's)."""
     r, below, above = at
-    b, h = beta[i], hyperbolic[i]
-    if i < one_exponential:
-        e = np.exp(b * r)
-        part = h * (e + 1.0 / e)
+    if one_exponential:
+        e = np.exp(beta * r)
+        part = hyperbolic * (e + 1.0 / e)
     else:
-        part = h * (np.exp(b * below) + np.exp(b * above))
-    return (part + trigonometric[i] * cosine) * x[offset + i]
+        part = hyperbolic * (np.exp(beta * below) + np.exp(beta * above))
+    return part + trigonometric * cosine
 
 
 @inline

@@ -168,13 +168,19 @@ print(json.dumps({{
 
 def cache_stats_in_a_new_process(cache: Path, log: list[str]) -> dict[str, list]:
     """Build the closed loop logging `log` in a fresh interpreter: its loop's and kernels' disk
-    cache (hits, misses) and its response."""
+    cache (hits, misses) and its response. Without forks: kernels compiled by a forked process
+    beside the build would count as hits of this one."""
     done = subprocess.run(
         [sys.executable, "-c", CACHE_STATS.format(log=log)],
         capture_output=True,
         text=True,
         cwd=ROOT,
-        env={**os.environ, "PYTHONPATH": str(ROOT), CACHE_ENV: str(cache)},
+        env={
+            **os.environ,
+            "PYTHONPATH": str(ROOT),
+            CACHE_ENV: str(cache),
+            "LTVFF_FORK_WORKERS": "0",
+        },
     )
     assert done.returncode == 0, done.stderr
     return json.loads(done.stdout)
