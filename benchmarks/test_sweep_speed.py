@@ -4,7 +4,8 @@ and with one RK4 substep (--set blocks.ff.substeps=1).
 
 Per run: the build (a rebuild, spec.build, against the worker's System.with_values), the
 Python overhead (a run in the worker less its build and its loop) and the loop alone (run_s).
-Throughput on every core, against the loop alone on every core (cores / loop s per run). The
+Throughput on every core, against the loop alone on every core (cores / loop s per run), with
+the part of the pool's wall time that no run took (pool_outside_runs_ms). The
 sweep end to end, `ltvff sweep` as a subprocess, against `python -c "import numpy"`, with the
 part of it that is not the runs' (a sweep of one run). Targets
 (issue 12): >= 400 runs/s default, >= 1000 runs/s with one substep, <= 1.5 s end to end.
@@ -35,6 +36,7 @@ from ltvff.sweep.worker import SweepBase, run_one
 
 RESULTS = "benchmarks/results/sweep_speed.json"
 ROUNDS = 3
+POOL_ROUNDS = 5  # of the headline throughput: the fastest pass is the least disturbed
 GRID = ["blocks.ff.omega_s=1000:4000:20", "blocks.ff.zeta_s=0.05:0.5:10"]
 ONE_RUN = ["blocks.ff.omega_s=2000"]
 SETTINGS = {"default": [], "one_substep": ["blocks.ff.substeps=1"]}
@@ -72,9 +74,22 @@ def in_process_rows(base: SweepBase) -> list[dict[str, Any]]:
     return [run_one(base, run) for run in PLAN.runs]
 
 
-def on_every_core(base: SweepBase) -> None:
+def on_every_core(base: SweepBase) -> list[dict[str, Any]]:
     rows = list(Processes(CORES).run(base, PLAN.runs))
     assert len(rows) == len(PLAN.runs) and all(row["status"] == "ok" for row in rows)
+    return rows
+
+
+def pool_pass(base: SweepBase) -> tuple[float, float]:
+    """The fastest of POOL_ROUNDS sweeps on every core: its seconds, and those of them that no
+    run took (the workers' start and end, handing runs over, a worker left without work)."""
+    passes = []
+    for _ in range(POOL_ROUNDS):
+        started = time.perf_counter()
+        rows = on_every_core(base)
+        wall_s = time.perf_counter() - started
+        passes.append((wall_s, wall_s - sum(row["total_s"] for row in rows) / CORES))
+    return min(passes)
 
 
 def cli_sweep(setting: str, axes: list[str] = GRID) -> None:
@@ -143,7 +158,8 @@ def per_run(base: SweepBase, setting: str) -> dict[str, float]:
     ]
     build_s = min(m["build_s"] for m in medians)
     total_s = min(m["total_s"] for m in medians)
-    runs_per_s = len(PLAN.runs) / fastest(lambda: on_every_core(base))
+    wall_s, pool_s = pool_pass(base)
+    runs_per_s = len(PLAN.runs) / wall_s
     ideal = CORES / loop_s  # the loop alone on every core, nothing else
     return {
         "rebuild_ms": rebuild_s * 1e3,
@@ -151,6 +167,7 @@ def per_run(base: SweepBase, setting: str) -> dict[str, float]:
         "loop_ms": loop_s * 1e3,
         "overhead_ms": (total_s - build_s - loop_s) * 1e3,
         "in_process_ms": total_s * 1e3,
+        "pool_outside_runs_ms": pool_s * 1e3,
         "runs_per_s": runs_per_s,
         "loop_alone_runs_per_s": ideal,
         "ratio_to_loop_alone": runs_per_s / ideal,

@@ -61,6 +61,7 @@ class Block:
     components: ClassVar[dict[str, tuple[tuple[str, str], ...]]] = {}
     optional_outputs: ClassVar[tuple[str, ...]] = ()
     affine: ClassVar[bool | tuple[str, ...]] = False
+    _found_params: ClassVar[dict[str, Param] | None] = None  # declared_params, per class
 
     output: ClassVar[Callable[..., None]]
     update: ClassVar[Callable[..., None] | None] = None
@@ -103,13 +104,17 @@ class Block:
 
     @classmethod
     def declared_params(cls) -> dict[str, Param]:
-        """Every Param declared on the class and its bases, in declaration order."""
-        found: dict[str, Param] = {}
-        for klass in reversed(cls.__mro__):
-            for name, attribute in vars(klass).items():
-                if isinstance(attribute, Param):
-                    found[name] = attribute
-        return found
+        """Every Param declared on the class and its bases, in declaration order (found once
+        per class: a Param is declared in a class body, where it takes its name)."""
+        found = cls.__dict__.get("_found_params")
+        if found is None:
+            found = {}
+            for klass in reversed(cls.__mro__):
+                for name, attribute in vars(klass).items():
+                    if isinstance(attribute, Param):
+                        found[name] = attribute
+            cls._found_params = found
+        return dict(found)
 
     def check(self) -> None:
         """Cross-parameter validation; raise BuildError(message, parameter) on bad values."""

@@ -206,24 +206,19 @@ class LTVInverseFeedforward(TimeVaryingFeedforward):
         """The RK4 steps per sample (of dt) to run: as given, or auto; BuildError when the given
         count is too few to be stable, or when stability would need more than MAX_SUBSTEPS."""
         needed = stiffness.substeps()
-        where = (
-            f"near t = {stiffness.time:.6g} s its ODE has the eigenvalue lambda = "
-            f"{stiffness.eigenvalue:.6g} rad/s, and RK4 with h = {dt:g} s / substeps is stable "
-            f"(|R({RK4_MARGIN:g} h lambda)| <= 1, R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24) from "
-            f"{needed} substeps"
-        )
         if needed > MAX_SUBSTEPS:
             raise BuildError(
-                f"admissible, but too stiff for RK4 at this sample time: {where}, more than the "
-                f"{MAX_SUBSTEPS} allowed; {self.stiff_remedy}",
+                f"admissible, but too stiff for RK4 at this sample time: "
+                f"{_unstable_below(stiffness, dt)}, more than the {MAX_SUBSTEPS} allowed; "
+                f"{self.stiff_remedy}",
                 self.stiff_key,
             )
         if self.substeps == AUTO:
             return max(AUTO_LEAST, needed)
         if self.substeps < needed:
             raise BuildError(
-                f"{self.substeps} RK4 steps per sample are unstable: {where}; give substeps >= "
-                f"{needed}, or {AUTO!r}",
+                f"{self.substeps} RK4 steps per sample are unstable: "
+                f"{_unstable_below(stiffness, dt)}; give substeps >= {needed}, or {AUTO!r}",
                 "substeps",
             )
         return int(self.substeps)
@@ -245,6 +240,17 @@ class LTVInverseFeedforward(TimeVaryingFeedforward):
 
     def kernels(self) -> tuple[Callable[..., None], Callable[..., None]]:
         return _ltv_kernels(self.poi_evaluator())
+
+
+def _unstable_below(stiffness: Stiffness, dt: float) -> str:
+    """Where the inverse is stiffest and from how many RK4 substeps per sample of dt it is
+    stable there, for the errors of choose_substeps."""
+    return (
+        f"near t = {stiffness.time:.6g} s its ODE has the eigenvalue lambda = "
+        f"{stiffness.eigenvalue:.6g} rad/s, and RK4 with h = {dt:g} s / substeps is stable "
+        f"(|R({RK4_MARGIN:g} h lambda)| <= 1, R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24) from "
+        f"{stiffness.substeps()} substeps"
+    )
 
 
 @register

@@ -13,10 +13,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from functools import cache
-from typing import NamedTuple
+from functools import cache, lru_cache
+from typing import Any, NamedTuple
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -36,46 +35,89 @@ _BISECTIONS = 44  # halvings of that bracket: to 6e-14
 _REACH_ANGLES = 4097  # tabulated reach over angles [pi/2, pi]: interpolated to 2e-7
 
 
-@numba.njit(cache=True, error_model="numpy")
-def rk4_amplification(z: complex | NDArray[np.complex128]) -> complex | NDArray[np.complex128]:
-    """R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24 (complex, or an array of them): the factor one
-    classical RK4 step of y' = lambda y applies, z = h lambda."""
+def rk4_amplification(z: Any) -> Any:
+    """R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24: the factor one classical RK4 step of
+    y' = lambda y applies, z = h lambda (a complex, or _Complexes)."""
     return 1.0 + z * (1.0 + z / 2.0 * (1.0 + z / 3.0 * (1.0 + z / 4.0)))
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _rk4_reach(units: NDArray[np.complex128]) -> FloatArray:
-    """How far RK4's stability region reaches along the ray of each unit direction: bisection."""
-    reach = np.empty(units.size)
-    for i in range(units.size):
-        low, high = _RK4_REACH
-        for _ in range(_BISECTIONS):
-            middle = (low + high) / 2.0
-            R = rk4_amplification(middle * units[i])
-            if R.real * R.real + R.imag * R.imag <= 1.0:
-                low = middle
-            else:
-                high = middle
-        reach[i] = low
-    return reach
+class _Complexes:
+    """Complex numbers as arrays of their real and imaginary parts, with Python's complex
+    arithmetic operation for operation (NumPy's complex loops round differently): the table
+    is then rk4_stability_radius to the bit."""
+
+    __array_ufunc__ = None  # an array times _Complexes: _Complexes.__rmul__
+
+    def __init__(self, real: FloatArray, imag: FloatArray) -> None:
+        self.real, self.imag = real, imag
+
+    def __radd__(self, x: float) -> _Complexes:
+        return _Complexes(x + self.real, 0.0 + self.imag)
+
+    def __mul__(self, other: _Complexes) -> _Complexes:
+        a, b = self, other
+        return _Complexes(a.real * b.real - a.imag * b.imag, a.real * b.imag + a.imag * b.real)
+
+    def __rmul__(self, x: FloatArray) -> _Complexes:
+        return _Complexes(x * self.real - 0.0 * self.imag, x * self.imag + 0.0 * self.real)
+
+    def __truediv__(self, x: float) -> _Complexes:
+        ratio = 0.0 / x
+        denominator = x + 0.0 * ratio
+        return _Complexes(
+            (self.real + self.imag * ratio) / denominator,
+            (self.imag - self.real * ratio) / denominator,
+        )
+
+
+def _within(z: Any) -> Any:
+    """|R(z)| <= 1 (RK4 stable at z)."""
+    R = rk4_amplification(z)
+    return R.real * R.real + R.imag * R.imag <= 1.0
+
+
+def _reach_along(unit: complex) -> float:
+    """How far RK4's stability region reaches along the ray of a unit direction: bisection."""
+    low, high = _RK4_REACH
+    for _ in range(_BISECTIONS):
+        middle = (low + high) / 2.0
+        if _within(middle * unit):
+            low = middle
+        else:
+            high = middle
+    return low
 
 
 def rk4_stability_radius(direction: ArrayLike) -> FloatArray:
     """How far RK4's stability region reaches along the ray of each direction (Re <= 0, != 0).
 
     In the closed left half-plane the region meets every ray from 0 in one segment, of length
-    2.62 to 2.96 (2 sqrt 2 on the imaginary axis); its end is found by bisection on |R| = 1.
+    2.62 to 2.96 (2 sqrt 2 on the imaginary axis); its end is found by bisection on |R| = 1. A
+    direction and its conjugate reach as far (R(conj z) = conj R(z), in floating point too).
     """
     directions = np.asarray(direction, dtype=np.complex128)
-    units = np.ascontiguousarray((directions / np.abs(directions)).ravel())
-    return _rk4_reach(units).reshape(directions.shape)
+    units = directions / np.abs(directions)
+    upper = [(unit.real, abs(unit.imag)) for unit in units.ravel().tolist()]
+    reach: dict[tuple[float, float], float] = {}
+    for unit in upper:
+        if unit not in reach:
+            reach[unit] = _reach_along(complex(*unit))
+    return np.array([reach[unit] for unit in upper]).reshape(directions.shape)
 
 
 @cache
 def _reach_table() -> tuple[FloatArray, FloatArray]:
-    """RK4's reach at _REACH_ANGLES angles from pi/2 to pi (the region is symmetric in Re)."""
+    """RK4's reach at _REACH_ANGLES angles from pi/2 to pi (the region is symmetric in Re):
+    the bisection of rk4_stability_radius, every angle at once."""
     angles = np.linspace(np.pi / 2.0, np.pi, _REACH_ANGLES)
-    return angles, _rk4_reach(np.exp(1j * angles))
+    units = np.exp(1j * angles)
+    unit = _Complexes(units.real, units.imag)
+    low, high = (np.full(angles.shape, bound) for bound in _RK4_REACH)
+    for _ in range(_BISECTIONS):
+        middle = (low + high) / 2.0
+        within = _within(middle * unit)
+        low, high = np.where(within, middle, low), np.where(within, high, middle)
+    return angles, low  # writeable: np.interp copies a read-only table at every call
 
 
 def tabulated_stability_radius(direction: ArrayLike) -> FloatArray:
@@ -141,14 +183,40 @@ def stiffest_point(
 
     def minus_steps(t: float) -> float:
         """Minus the steps per sample needed at the time t: minimised by refined_near."""
-        lam = inverse_eigenvalues(*gains_at(np.asarray(t, dtype=float)))
-        return float(-rk4_steps_needed(lam, Ts, tabulated_stability_radius).max(axis=0))
+        return -_most_steps_at(*gains_at(np.asarray(t, dtype=float)), Ts)
 
     t_worst, _ = refined_near(minus_steps, grid, *_worst_sample(k1, k2, Ts))
     lam = inverse_eigenvalues(*gains_at(np.array([t_worst])))[:, 0]
     needed = rk4_steps_needed(lam, Ts)
     worst = int(np.argmax(needed))
     return Stiffness(t_worst, complex(lam[worst]), float(needed[worst]))
+
+
+def _most_steps_at(k1: float, k2: float, Ts: float) -> float:
+    """rk4_steps_needed(inverse_eigenvalues(k1, k2), Ts, tabulated_stability_radius).max() at
+    one time, to the bit (nan when either eigenvalue's is): the same operations on scalars, for
+    the refinement, which evaluates single times, where array calls cost more than arithmetic."""
+    half = float(k1) / 2.0
+    root = complex(np.sqrt(half * half + float(k2) + 0j))
+    plus, minus = _steps_tabulated(half + root, Ts), _steps_tabulated(half - root, Ts)
+    return plus if plus >= minus or plus != plus else minus
+
+
+def _steps_tabulated(eigenvalue: complex, Ts: float) -> float:
+    """rk4_steps_needed of one eigenvalue with the tabulated radius, in scalar arithmetic (the
+    sign of a zero real part, where Python's min and np.minimum differ, changes no step)."""
+    kept = min(eigenvalue.real, 0.0) + 1j * eigenvalue.imag
+    size = float(np.abs(kept))
+    direction = kept if size > 0.0 else -1.0 + 0j
+    reach = _tabulated_reach(abs(float(np.arctan2(direction.imag, direction.real))))
+    return RK4_MARGIN * Ts * size / reach
+
+
+@lru_cache(maxsize=4)
+def _tabulated_reach(angle: float) -> float:
+    """tabulated_stability_radius of a direction at `angle` from the positive real axis (kept
+    for the next call: a conjugate eigenvalue, or a real one, asks for the same angle)."""
+    return float(np.interp(angle, *_reach_table()))
 
 
 def _worst_sample(k1: FloatArray, k2: FloatArray, Ts: float) -> tuple[int, float]:

@@ -38,7 +38,9 @@ def _sample_time(t: np.ndarray) -> float:
     if t.ndim != 1 or t.shape[0] < 2 or not np.all(np.isfinite(t)):
         raise LtvffError("must be a finite 1-D time vector of at least two samples", "t")
     Ts = float(t[-1] - t[0]) / (t.shape[0] - 1)
-    if not (Ts > 0 and np.allclose(np.diff(t), Ts, rtol=_RATIO_TOLERANCE, atol=0.0)):
+    # np.allclose(np.diff(t), Ts, rtol=_RATIO_TOLERANCE, atol=0) for finite times, without the
+    # overhead that made it a quarter of the metrics' time
+    if not (Ts > 0 and np.all(np.abs(np.diff(t) - Ts) <= _RATIO_TOLERANCE * Ts)):
         raise LtvffError("must be uniformly spaced and increasing", "t")
     return Ts
 
@@ -112,7 +114,7 @@ def error_metrics(
     [t0, t1) in seconds; T_w: the MA/MSD window [s], a positive multiple of Ts.
     """
     t = np.asarray(t, dtype=np.float64)
-    e = np.asarray(e, dtype=np.float64)
+    e = np.ascontiguousarray(e, dtype=np.float64)  # a logged column is strided: slower to read
     Ts = _sample_time(t)
     if e.shape != t.shape:
         raise LtvffError(f"must be a 1-D array like t {t.shape}, got shape {e.shape}", "e")

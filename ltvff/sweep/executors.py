@@ -3,7 +3,7 @@
 Each executor yields one row per run as the runs finish (in any order). A run whose worker
 dies is retried once on its own; if its worker dies again it is recorded as lost. Local
 workers take runs in batches of about BATCH_S of work, so that handing a run over costs little
-beside a run of a few milliseconds.
+beside a run of a few milliseconds, and smaller ones at the end, so that they finish together.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from typing import Any, Protocol
 import threadpoolctl
 
 from blocks import BuildError
+from blocks.system import versions
 
 from .plan import PlannedRun
 from .store import spec_digest
@@ -33,6 +34,7 @@ from .worker import SweepBase, empty_row, run_one
 PARENT_CHECK_S = 0.5
 BATCH_S = 0.05  # of runs per task handed to a local worker, by the runs finished so far
 MAX_BATCH = 64
+TASKS_PER_WORKER = 2  # in flight: a worker finishing a task finds the next one waiting
 LOST = "worker lost: its process died during this run (killed, out of memory or crashed)"
 
 
@@ -92,13 +94,18 @@ def _run_in_worker(runs: list[PlannedRun]) -> list[dict[str, Any]]:
     return [run_one(_WORKER_BASE, run) for run in runs]
 
 
-def batch_size(paces: Iterable[float]) -> int:
+def batch_size(paces: Iterable[float], remaining: int | None = None, workers: int = 1) -> int:
     """Runs per task: about BATCH_S of work at the median of the seconds per run of recent
-    runs, `paces` (1 before any has finished)."""
+    runs, `paces` (1 before any has finished), and no more than a share of the `remaining`
+    runs for each task the `workers` hold, so that the last tasks are short and the workers
+    finish together."""
     times = sorted(pace for pace in paces if math.isfinite(pace))
     if not times:
         return 1
-    return max(1, min(MAX_BATCH, int(BATCH_S / max(times[len(times) // 2], 1e-6))))
+    size = max(1, min(MAX_BATCH, int(BATCH_S / max(times[len(times) // 2], 1e-6))))
+    if remaining is None:
+        return size
+    return max(1, min(size, math.ceil(remaining / (TASKS_PER_WORKER * workers))))
 
 
 def _context() -> multiprocessing.context.BaseContext:
@@ -121,6 +128,7 @@ class Processes:
     def run(self, base: SweepBase, runs: Sequence[PlannedRun]) -> Iterator[dict[str, Any]]:
         pending: deque[PlannedRun] = deque(runs)
         suspects: deque[PlannedRun] = deque()  # in flight when a worker died: rerun alone
+        versions()  # looked up here once, not by each forked worker at its first run
         while pending or suspects:
             others = set(multiprocessing.active_children())
             pool = ProcessPoolExecutor(
@@ -144,12 +152,12 @@ class Processes:
         """Run until the queues are empty or the pool breaks (a worker died)."""
         in_flight: dict[Future[list[dict[str, Any]]], tuple[list[PlannedRun], bool]] = {}
         paces: deque[float] = deque(maxlen=MAX_BATCH)  # total_s of the latest runs
-        broken = False
+        broken, tasks = False, TASKS_PER_WORKER * self.workers
         while in_flight or (not broken and (pending or suspects)):
             if not broken and not in_flight and suspects:  # a suspect runs on its own
                 broken = not self._submit(pool, suspects, 1, in_flight, alone=True)
-            while not broken and not suspects and pending and len(in_flight) < 2 * self.workers:
-                size = batch_size(paces)
+            while not broken and not suspects and pending and len(in_flight) < tasks:
+                size = batch_size(paces, len(pending), self.workers)
                 broken = not self._submit(pool, pending, size, in_flight, alone=False)
             if not in_flight:
                 break

@@ -1,0 +1,62 @@
+"""The build-time searches against their independent references: the bounded minimiser against
+scipy's minimize_scalar(method="bounded") to the bit, and RK4's tabulated reach against the
+bisection of |R| = 1 along each direction and against R itself."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize_scalar
+
+from controllers.search import bounded_minimum
+from controllers.stiffness import _reach_table, rk4_amplification, rk4_stability_radius
+
+
+def problems(seed: int) -> list[tuple[object, float, float, float]]:
+    """Smooth, flat, multi-modal and nan-valued functions on random brackets, random tolerances."""
+    rng = np.random.default_rng(seed)
+    found = []
+    for _ in range(200):
+        a = rng.uniform(-5, 5)
+        b = a + 10.0 ** rng.uniform(-8, 1)
+        c, w, p = rng.uniform(a, b), rng.uniform(0.5, 50), rng.uniform(-3, 3)
+        kind = rng.integers(4)
+        if kind == 0:
+            f = lambda x, c=c, p=p: (x - c) ** 2 + p  # noqa: E731
+        elif kind == 1:
+            f = lambda x, w=w: math.sin(w * x) + 0.1 * x  # noqa: E731
+        elif kind == 2:
+            f = lambda x, p=p: p  # noqa: E731
+        else:
+            f = lambda x, c=c: math.nan if x > c else -x  # noqa: E731
+        found.append((f, a, b, 10.0 ** rng.uniform(-12, -4)))
+    return found
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_bounded_minimum_is_scipys_to_the_bit(seed: int) -> None:
+    for f, a, b, xatol in problems(seed):
+        x, fx = bounded_minimum(f, a, b, xatol)
+        theirs = minimize_scalar(f, bounds=(a, b), method="bounded", options={"xatol": xatol})
+        assert x == float(theirs.x) or (math.isnan(x) and math.isnan(theirs.x))
+        assert fx == float(theirs.fun) or (math.isnan(fx) and math.isnan(theirs.fun))
+
+
+def test_the_reach_table_is_the_exact_radius_at_its_angles() -> None:
+    """To the bisection's 6e-14 (the exact radius takes its direction normalised again)."""
+    angles, reach = _reach_table()
+    exact = rk4_stability_radius(np.exp(1j * angles))
+    np.testing.assert_allclose(reach, exact, rtol=0.0, atol=1e-13)
+
+
+def test_the_reach_is_where_rk4_stops_being_stable() -> None:
+    """|R| <= 1 just inside the reach along each direction and > 1 just beyond it; 2 sqrt 2 on
+    the imaginary axis (R(iy) has |R|^2 = 1 - y^6/72 + y^8/576)."""
+    angles, reach = _reach_table()
+    units = np.exp(1j * angles[1:])  # pi/2 itself touches |R| = 1 along a segment's end only
+    inside = np.abs(rk4_amplification((reach[1:] * (1 - 1e-9)) * units))
+    beyond = np.abs(rk4_amplification((reach[1:] * (1 + 1e-9)) * units))
+    assert np.all(inside <= 1.0) and np.all(beyond > 1.0)
+    assert reach[0] == pytest.approx(2.0 * math.sqrt(2.0), rel=1e-12)
