@@ -1,5 +1,5 @@
 """The command line as a user waits for it: `ltvff run` of the paper scenario (figures and
-recording), `ltvff run --no-rerun` and `ltvff compare` (7 variants), each a subprocess on a warm
+recording), `ltvff run --no-rerun` and `ltvff compare` (8 variants), each a subprocess on a warm
 cache, against the floor of every Python command here: `python -c "import numpy"`; and for
 reference `ltvff run` with its figures and recording made in its own process (no forks).
 
