@@ -131,10 +131,8 @@ class System:
         self.build_s = time.perf_counter() - started
         self._warnings_of: dict[tuple[str, ...], Counter[tuple[type, str]]] = {}
         self.compile_s = 0.0
-        if mode == "compiled":  # compile now (or load from cache), not in the first run
-            compiling = time.perf_counter()
-            self.simulator().advance(0)
-            self.compile_s = time.perf_counter() - compiling
+        if mode == "compiled":
+            self._compile_now()
 
     def compiled(self) -> System:
         """This system with its loop compiled (or loaded from the cache): itself when it is;
@@ -150,10 +148,14 @@ class System:
         )
         derived._warnings_of = {}
         derived.build_s = self.build_s + time.perf_counter() - started
-        compiling = time.perf_counter()
-        derived.simulator().advance(0)
-        derived.compile_s = time.perf_counter() - compiling
+        derived._compile_now()
         return derived
+
+    def _compile_now(self) -> None:
+        """Compile the loop (or load it from the cache) now, not in the first run: compile_s."""
+        compiling = time.perf_counter()
+        self.simulator().advance(0)
+        self.compile_s = time.perf_counter() - compiling
 
     def skipped_signal(self, name: str) -> bool:
         """Whether signal `name` (an output or an exported alias of one) is an optional output

@@ -1,13 +1,9 @@
 """Processes forked from the job's process to work beside it (ltvff.drawing,
 ltvff.forked_logger): on Linux only, where a fork starts at once with the job's modules, and
-only from a process a fork can copy safely (fork_safe).
-
-A forked child has only the thread that forked: a lock another thread held at the fork stays
-held in the child for ever. The job's process normally has no threads of its own, only the BLAS
-pools of numpy and scipy, which shut down for a fork and are rebuilt in the child (Python 3.12's
-warning about forking a multi-threaded process is not for them). A process that has started
-other threads (rerun's runtime, numba's parallel threading layer, a Python thread: a test
-process or a user's program calling ltvff) does its work in itself instead.
+only from a process a fork can copy safely (fork_safe: the rule of blocks.forks). A process
+that may not fork (a test process or a user's program that has started threads, rerun's among
+them) does the work in itself; Python 3.12's warning about forking a multi-threaded process is
+not for the BLAS pools that rule allows.
 """
 
 from __future__ import annotations
