@@ -3,7 +3,8 @@
 The plant (the modal model of plants.lti) is ZOH-discretised at Ts, the controller is a discrete
 state space (controllers.pid.tustin). Stability comes from the eigenvalues of the discrete closed
 loop (negative feedback of y on e = y_d - y); margins from L(e^{j w Ts}) on a dense grid up to
-Nyquist, each crossing refined with scipy.optimize. Conventions follow python-control: the gain
+Nyquist, each crossing refined by scipy's brentq, the modulus minimum by Brent's bounded search
+(controllers.search). Conventions follow python-control: the gain
 margin is the one nearest to 1 (in log) over the -180 deg crossings, the phase margin the smallest
 in magnitude over the unit-gain crossings, the modulus margin min |1 + L|.
 """
@@ -18,9 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
-from scipy.optimize import brentq, minimize_scalar
 
 from controllers.pid import DiscreteStateSpace
+from controllers.search import bounded_minimum
 from plants.lti import output_matrix
 from plants.modes import beam_modes
 from plants.parameters import BeamParameters
@@ -99,6 +100,8 @@ def loop_response(
 
 def _roots(f: Callable[[float], float], omega: FloatArray, values: FloatArray) -> FloatArray:
     """Every root of f between grid points where its sampled values change sign (brentq)."""
+    from scipy.optimize import brentq  # here: its import costs ~0.3 s of every PID's build
+
     crossings = np.flatnonzero(np.sign(values[:-1]) * np.sign(values[1:]) < 0.0)
     return np.array([brentq(f, omega[i], omega[i + 1], xtol=_XTOL) for i in crossings])
 
@@ -132,14 +135,9 @@ def modulus_margin(loop: Loop, omega: FloatArray, values: ComplexArray) -> tuple
     distance = np.abs(1.0 + values)
     i = int(np.argmin(distance))
     lo, hi = omega[max(i - 1, 0)], omega[min(i + 1, omega.size - 1)]
-    refined = minimize_scalar(
-        lambda w: float(np.abs(1.0 + loop(np.array([w])))[0]),
-        bounds=(lo, hi),
-        method="bounded",
-        options={"xatol": _XTOL},
-    )
-    if refined.fun < distance[i]:
-        return float(refined.fun), float(refined.x)
+    x, fun = bounded_minimum(lambda w: float(np.abs(1.0 + loop(np.array([w])))[0]), lo, hi, _XTOL)
+    if fun < distance[i]:
+        return fun, x
     return float(distance[i]), float(omega[i])
 
 

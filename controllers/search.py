@@ -8,7 +8,6 @@ from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import brentq
 
 FloatArray = NDArray[np.float64]
 Trajectory = Callable[[FloatArray], FloatArray]
@@ -120,6 +119,8 @@ def _maximum(x: float, y: float) -> float:
 
 def first_nonpositive(f: Trajectory, times: FloatArray, t_min: float) -> float:
     """Earliest t where f(t) <= 0, given f(t_min) <= 0: first bad grid sample, refined by brentq."""
+    from scipy.optimize import brentq  # here: its import costs ~0.3 s of every build
+
     grid = np.union1d(times, [t_min])
     i = int(np.flatnonzero(f(grid) <= 0.0)[0])
     if i == 0:

@@ -7,10 +7,14 @@ assembles them, and owns the warning format, the error handling and the exit cod
 from __future__ import annotations
 
 import argparse
+import atexit
+import contextlib
 import os
 import sys
+import threading
 import warnings
 from collections.abc import Sequence
+from typing import NoReturn
 
 from blocks import LtvffError, SimulationError
 from blocks.deprecation import moved_names
@@ -32,6 +36,7 @@ __all__ = [
     "EXIT_NUMERICAL",
     "EXIT_OK",
     "EXIT_USAGE",
+    "console",
     "main",
     "parser",
 ]
@@ -98,5 +103,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BAD_INPUT
 
 
+def console() -> NoReturn:
+    """The `ltvff` console script: main(), then leave without the interpreter's teardown."""
+    leave(main())
+
+
+def leave(code: int) -> NoReturn:
+    """Exit with `code` at once: the exit handlers run and the output is flushed, but the
+    interpreter does not free its modules one by one (0.3-0.4 s after a run, most of it numba's
+    compiled code), which nothing of a finished command needs: its files are written and closed.
+    While another thread runs, the ordinary exit, which waits for it."""
+    if threading.active_count() > 1:
+        sys.exit(code)
+    atexit._run_exitfuncs()  # what the ordinary exit runs first: workers stopped, logs flushed
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):  # a closed pipe (`ltvff ... | head`)
+            stream.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

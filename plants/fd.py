@@ -30,7 +30,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
-from scipy.optimize import brentq
 
 from plants.parameters import BeamParameters
 from plants.zoh import oscillator_zoh, rigid_zoh
@@ -249,6 +248,8 @@ def cn_substeps_needed(omega: float, Ts: float, max_frequency_error: float) -> i
     """Fewest CN substeps per sample Ts keeping the frequency error of omega within the bound."""
     if not 0.0 < max_frequency_error < 1.0:
         raise ValueError(f"max_frequency_error must be in (0, 1), got {max_frequency_error!r}")
+    from scipy.optimize import brentq  # here: its import costs ~0.3 s of every build
+
     x_max = brentq(lambda x: cn_frequency_error(x, 1.0) - max_frequency_error, 1e-12, 1e6)
     return max(1, math.ceil(omega * Ts / x_max))
 

@@ -6,7 +6,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import brentq
 
 from plants.parameters import BeamParameters
 
@@ -19,15 +18,30 @@ def characteristic(x: float) -> float:
 
 
 def modal_wavenumbers(params: BeamParameters, n_modes: int) -> FloatArray:
-    """beta_i [1/m] of the first n_modes flexible modes, one root bracketed per branch of tan."""
+    """beta_i [1/m] of the first n_modes flexible modes, one root per branch of tan."""
     if n_modes < 0:
         raise ValueError(f"n_modes must be >= 0, got {n_modes}")
-    # Root i lies in ((i - 1/2) pi, i pi), where tan runs once from -inf to 0 and -tanh ~ -1.
-    roots = [
-        brentq(characteristic, (i - 0.5) * np.pi, i * np.pi, xtol=1e-14)
-        for i in range(1, n_modes + 1)
-    ]
-    return np.asarray(roots, dtype=float) / params.L
+    return characteristic_roots(n_modes) / params.L
+
+
+NEWTON_STEPS = 30  # at most; from the asymptote, 2-6 steps reach rounding
+
+
+def characteristic_roots(n: int) -> FloatArray:
+    """The first n roots x_i of characteristic, x_i in ((i - 1/2) pi, i pi), by Newton's method
+    from the asymptote x = (i - 1/4) pi (tan x = -1 = -tanh x), all at once. Here rather than
+    scipy's brentq because importing scipy.optimize costs ~0.3 s of every build of a beam."""
+    i = np.arange(1, n + 1, dtype=float)
+    x = (i - 0.25) * np.pi
+    for _ in range(NEWTON_STEPS):
+        sin, cos, tanh = np.sin(x), np.cos(x), np.tanh(x)
+        step = (sin + cos * tanh) / (cos - sin * tanh + cos * (1.0 - tanh * tanh))
+        x = x - step
+        if np.all(np.abs(step) <= 4.0 * np.finfo(float).eps * x):
+            break
+    if not np.all(((i - 0.5) * np.pi < x) & (x < i * np.pi)):  # a root of another branch
+        raise ArithmeticError(f"Newton's method left the bracket of a root among the first {n}")
+    return x
 
 
 def modal_damping(params: BeamParameters, omega: FloatArray) -> FloatArray:

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy.integrate import quad_vec
+from scipy.optimize import brentq
 from scipy.special import roots_legendre
 
-from plants.modes import beam_modes, modal_wavenumbers
+from plants.modes import beam_modes, characteristic, modal_wavenumbers
 from plants.parameters import BeamParameters
 
 PARAMS = BeamParameters()
@@ -24,6 +25,19 @@ def test_roots_solve_the_characteristic_equation() -> None:
     """tan(beta L) + tanh(beta L) vanishes at every root, to rounding (60 modes)."""
     x = modal_wavenumbers(PARAMS, 60) * PARAMS.L
     np.testing.assert_allclose(np.tan(x) + np.tanh(x), 0.0, atol=1e-12 * x.max())
+
+
+def test_roots_agree_with_scipy_brentq_to_rounding() -> None:
+    """Each of 500 roots within 1e-15 (relative) of scipy's brentq bracketing it at its tightest
+    tolerance: an independent solver; the first root and the tail, where tanh is 1, alike."""
+    x = modal_wavenumbers(PARAMS, 500) * PARAMS.L
+    eps = np.finfo(float).eps
+    reference = [
+        brentq(characteristic, (i - 0.5) * np.pi, i * np.pi, xtol=1e-300, rtol=4 * eps)
+        for i in range(1, 501)
+    ]
+    np.testing.assert_allclose(x, reference, rtol=1e-15, atol=0.0)
+    assert modal_wavenumbers(PARAMS, 0).shape == (0,)
 
 
 def test_roots_approach_the_asymptote_as_exp_minus_2x() -> None:
