@@ -2,8 +2,9 @@
 
 A job knows its figures only once it has run, but drawing them (matplotlib's import, text
 layout, PNG encoding) costs more than the run: so a `Drawer` starts its worker when the job
-starts, the worker imports and warms up matplotlib while the job checks, builds and runs, and
-then draws the job's `FigureTask`s (a drawing function of ltvff.figures by name, its arrays and
+starts, the worker imports and warms up matplotlib while the job checks, builds and runs (and
+makes the empty figures of ltvff.figure_panels.AHEAD, ticks included, until it is asked), and then
+draws the job's `FigureTask`s (a drawing function of ltvff.figures by name, its arrays and
 text, its file) in up to `processes` processes forked from it, warm. Each figure is drawn
 into a temporary file beside its own, which the job moves into place once it has them all: a
 job that fails first leaves none of them. The job's own process never imports matplotlib.
@@ -120,14 +121,26 @@ def _stop(*_: object) -> None:
     os._exit(1)
 
 
+def _make_ahead_until_asked(connection: Connection) -> None:
+    """Make the figures of ltvff.figure_panels.AHEAD ahead, one by one, until drawings arrive."""
+    from ltvff import figure_panels
+
+    for panels in figure_panels.AHEAD:
+        if connection.poll():
+            return
+        figure_panels.make_ahead(panels)
+
+
 def _serve(connection: Connection, parent_end: Connection, processes: int) -> None:
-    """The worker: warm up matplotlib, then answer each list of drawings received until EOF."""
+    """The worker: warm up matplotlib and make figures ahead, then answer each list of
+    drawings received until EOF."""
     parent_end.close()  # so that a parent that dies ends this worker (EOF), not strands it
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     signal.signal(signal.SIGTERM, _stop)
     from ltvff import figures
 
     figures.warm_up()
+    _make_ahead_until_asked(connection)
     while True:
         try:
             drawings = connection.recv()

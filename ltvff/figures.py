@@ -3,9 +3,11 @@ logged signals of a plain diagram, and for the paper's study Fig. 6, 7, 8a, 8b a
 plant's Bode plot.
 
 Every function draws one matplotlib Figure (no pyplot: no GUI backend, nothing to close) and
-returns it; `save` writes it as PNG atomically. `draw` draws a FigureTask (how a job hands its
-figures to ltvff.drawing) into the temporary file ltvff.drawing moves into place. Titles say
-what a figure shows; a "Fig. N" title is given by the caller only for the paper's study.
+returns it, starting from an empty figure of ltvff.figure_panels (made ahead by the drawing
+worker while it waits); `save` writes it as PNG atomically (figure_panels.write_png: laid out
+once, drawn once). `draw` draws a FigureTask (how a job hands its figures to ltvff.drawing)
+into the temporary file ltvff.drawing moves into place. Titles say what a figure shows; a
+"Fig. N" title is given by the caller only for the paper's study.
 """
 
 from __future__ import annotations
@@ -23,11 +25,19 @@ from matplotlib.figure import Figure
 from blocks import Results
 from blocks.files import atomic_write
 from ltvff.bode import BodeResponse, FrozenPlant, bode_response
+from ltvff.figure_panels import (
+    BODE,
+    ERROR_ALL,
+    ONE_PANEL,
+    SETPOINT,
+    TRACKING,
+    new_figure,
+    write_png,
+)
 
 if TYPE_CHECKING:
     from ltvff.drawing import FigureTask
 
-DPI = 130
 SCAN_COLOUR = "#f2d7a6"
 DERIVATIVES = (
     ("position", "m"),
@@ -46,7 +56,7 @@ ENVELOPE_POINTS = 300  # chunks of a log panel of |e|
 def save(figure: Figure, path: Path) -> Path:
     """Write the figure as PNG atomically."""
     with atomic_write(path, suffix=".png") as tmp:
-        figure.savefig(tmp, dpi=DPI)
+        write_png(figure, tmp)
     return path
 
 
@@ -84,8 +94,7 @@ def compliance_over_trajectory(
 ) -> Figure:
     """The static compliance C(r_p(t)) [m/N] seen along the POI trajectory (Fig. 6), and
     r_p(t)."""
-    figure = Figure(figsize=(7, 3.6), layout="constrained")
-    ax = figure.subplots()
+    figure, (ax,) = new_figure(ONE_PANEL)
     ax.plot(t, compliance * 1e9, color="C0", label="C(r_p(t))")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("compliance C [nm/N]", color="C0")
@@ -99,8 +108,7 @@ def compliance_over_trajectory(
 
 def setpoint(t: np.ndarray, reference: np.ndarray, scan: tuple[float, float], title: str) -> Figure:
     """The 4th-order setpoint and its derivatives (Fig. 7), scanning interval shaded."""
-    figure = Figure(figsize=(7, 8), layout="constrained")
-    axes = figure.subplots(5, 1, sharex=True)
+    figure, axes = new_figure(SETPOINT)
     for ax, column, (name, unit) in zip(axes, reference.T, DERIVATIVES, strict=True):
         _shade(ax, scan)
         ax.plot(t, column, color="C0")
@@ -119,8 +127,7 @@ def feedforward_difference(
     scan: tuple[float, float],
 ) -> Figure:
     """Fig. 8a: what each feedforward adds to acceleration feedforward, u_ff - m a_d."""
-    figure = Figure(figsize=(7, 3.6), layout="constrained")
-    ax = figure.subplots()
+    figure, (ax,) = new_figure(ONE_PANEL)
     _shade(ax, scan)
     for name, force in forces.items():
         ax.plot(t, (force - acceleration_force) * 1e3, label=name)
@@ -141,8 +148,7 @@ def tracking_error(
 ) -> Figure:
     """The error [m] of each run over the move, and zoomed (time and value) on the scanning
     interval; in the SI unit that suits its size."""
-    figure = Figure(figsize=(7, 6), layout="constrained")
-    whole, zoom = figure.subplots(2, 1)
+    figure, (whole, zoom) = new_figure(TRACKING)
     inside = (t >= scan[0]) & (t <= scan[1])
     factor, unit = si_scale(_peak(list(errors.values())), "m")
     for ax in (whole, zoom):
@@ -198,8 +204,7 @@ def error_all(
     """|e| of every variant on a log scale (its largest value over short chunks: a line per
     variant, not a band), over the move and over the scanning interval alone: variants 10^5
     apart stay legible on one figure."""
-    figure = Figure(figsize=(8.5, 7), layout="constrained")
-    whole, zoom = figure.subplots(2, 1)
+    figure, (whole, zoom) = new_figure(ERROR_ALL)
     factor, unit = si_scale(min(_peak([e]) for e in errors.values()) or 1.0, "m")
     inside = (t >= scan[0]) & (t <= scan[1])
     _shade(whole, scan)
@@ -239,8 +244,7 @@ def plant_bode(plant: FrozenPlant, positions: Sequence[float], Ts: float, name: 
 def bode(data: BodeResponse, name: str) -> Figure:
     """plant_bode's figure of a response computed beforehand (ltvff.bode)."""
     nyquist, n_modes = data.nyquist_hz, data.modes
-    figure = Figure(figsize=(7, 6), layout="constrained")
-    axes = figure.subplots(2, 1, sharex=True)
+    figure, axes = new_figure(BODE)
     _bode_axes(axes, data.freqs_hz, data.positions, data.response)
     axes[0].legend(title=f"{n_modes} modes")
     for ax in axes:
@@ -310,10 +314,10 @@ DRAWINGS: dict[str, Callable[..., Figure]] = {
 # Relative drawing times (measured on the paper's figures): how ltvff.drawing shares them out.
 COSTS = {
     "tracking_error": 1.2,
-    "setpoint": 1.8,
+    "setpoint": 1.6,
     "compliance_over_trajectory": 1.0,
     "feedforward_difference": 0.8,
-    "error_all": 3.0,
+    "error_all": 2.0,
     "bode": 2.0,
     "logged_signals": 1.0,
 }
@@ -328,7 +332,7 @@ def figure_of(task: FigureTask) -> Figure:
 
 def draw(task: FigureTask, tmp: Path) -> None:
     """Write a task's figure as PNG to `tmp` (ltvff.drawing moves it to task.path)."""
-    figure_of(task).savefig(tmp, dpi=DPI, format="png")
+    write_png(figure_of(task), tmp)
 
 
 def warm_up() -> None:
@@ -341,7 +345,7 @@ def warm_up() -> None:
     ax.set_ylabel("a [m/s$^2$]")
     ax.set_title("warm-up")
     ax.legend()
-    figure.savefig(io.BytesIO(), format="png", dpi=30)
+    write_png(figure, io.BytesIO())
 
 
 def linearized_bode(

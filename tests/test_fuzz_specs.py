@@ -23,6 +23,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from matplotlib.figure import Figure
 
+from ltvff import figures
 from ltvff.cli import EXIT_BAD_INPUT, EXIT_NUMERICAL, EXIT_OK, main
 from ltvff.study import packaged_scenario
 
@@ -163,11 +164,11 @@ def _short(data: dict[str, Any]) -> bool:
 def _figures_not_rendered(monkeypatch: pytest.MonkeyPatch) -> None:
     """Figures are made but not rendered (4 s of matplotlib layout per run, nothing fuzzed)."""
 
-    def touch(self: Figure, path: object, **options: object) -> None:
-        if isinstance(path, str | Path):
-            Path(path).touch()
+    def touch(figure: Figure, target: object) -> None:
+        if isinstance(target, str | Path):
+            Path(target).touch()
 
-    monkeypatch.setattr(Figure, "savefig", touch)
+    monkeypatch.setattr(figures, "write_png", touch)
 
 
 def test_the_unmutated_base_checks_and_runs(tmp_path, capsys) -> None:

@@ -4,14 +4,20 @@ axes, paper names only for the paper's study, and a plain diagram's logged signa
 
 from __future__ import annotations
 
+import io
+from functools import partial
 from pathlib import Path
+from typing import Any
 
+import matplotlib as mpl
 import numpy as np
 import pytest
 from matplotlib.figure import Figure
+from matplotlib.image import imread
 
 from blocks import Results
-from ltvff import drawing, figures
+from ltvff import drawing, figure_panels, figures
+from ltvff.bode import bode_response
 from ltvff.cli import EXIT_OK, main
 from ltvff.drawing import FigureTask
 from ltvff.scenario import load_scenario, packaged_scenario
@@ -31,6 +37,76 @@ INSIDE = (SCAN[0] <= T) & (SCAN[1] >= T)
 def _error(peak: float, inside: float) -> np.ndarray:
     """An error of `peak` [m] outside the scan and a small positive ripple about `inside` in it."""
     return np.where(INSIDE, inside * (1.5 + 0.5 * np.sin(200 * T)), peak * np.sin(40 * T))
+
+
+def _pixels(figure: Figure, png: Any = figure_panels.write_png) -> np.ndarray:
+    """The figure's PNG decoded: its pixels (RGBA)."""
+    target = io.BytesIO()
+    png(figure, target)
+    return imread(io.BytesIO(target.getvalue()))
+
+
+def _started_ahead() -> dict[figure_panels.Panels, tuple[str, tuple[Any, ...]]]:
+    """A drawing (name, arguments) for each panels a figure is made ahead of: linear, shared
+    and log axes with their minor ticks."""
+    variants = {"none": _error(24e-6, 2e-6), "best": _error(0.4e-9, 0.3e-10)}
+    reference = np.column_stack([np.sin(k + 40 * T) for k in range(5)])
+    bode = bode_response(ModalBeam(n_modes=3), (0.0, 0.2), 1e-4)
+    return {
+        figure_panels.TRACKING: ("tracking_error", (T, variants, SCAN, "Tracking error e")),
+        figures.SETPOINT: ("setpoint", (T, reference, SCAN, "setpoint")),
+        figures.ONE_PANEL: ("compliance_over_trajectory", (T, 0.3 * T, 1e-9 * (1 + T), "C")),
+        figures.BODE: ("bode", (bode, "plant")),
+        figures.ERROR_ALL: ("error_all", (T, variants, SCAN, "e")),
+    }
+
+
+def test_a_figure_made_ahead_is_drawn_to_the_same_pixels() -> None:
+    """What the drawing worker makes while it waits changes no pixel of any figure."""
+    started = _started_ahead()
+    assert set(started) == set(figure_panels.AHEAD)
+    for panels, (name, args) in started.items():
+        made = figure_panels.make_ahead(panels)
+        drawn = figures.DRAWINGS[name](*args)
+        assert drawn is made, name
+        fresh = figures.DRAWINGS[name](*args)
+        assert fresh is not made, name
+        assert np.array_equal(_pixels(drawn), _pixels(fresh)), name
+
+
+def test_a_figure_made_ahead_under_other_rc_params_is_not_used() -> None:
+    """Ticks take their style from the rcParams when they are made: a figure made before
+    the rcParams changed is never drawn."""
+    _, args = _started_ahead()[figure_panels.TRACKING]
+    made = figure_panels.make_ahead(figure_panels.TRACKING)
+    with mpl.rc_context({"ytick.labelsize": 14}):
+        assert figures.tracking_error(*args) is not made
+    assert figures.tracking_error(*args) is not made  # and it was dropped
+
+
+def _sweep_line() -> Figure | None:
+    """A sweep's figure of one grid axis (ltvff.sweep draws it with ltvff.figures.draw)."""
+    plan = SweepPlan(grid=(GridAxis("blocks.ff.omega_s", (1800.0, 2600.0)),))
+    rows = [
+        {"status": "ok", "blocks.ff.omega_s": w, "scan_max_abs_e": e}
+        for w, e in ((1800.0, 1e-9), (2600.0, 2e-9))
+    ]
+    return sweep_figure(SweepResult(plan, rows, Path(".")), {})
+
+
+def test_write_png_draws_what_savefig_draws() -> None:
+    """The layout run once before savefig gives savefig's own constrained layout, pixel for
+    pixel (the figure's size in pixels included), colour bars and twin axes too."""
+    signals = {"a.y": np.sin(40 * T), "wide.y": np.outer(T, np.arange(30.0))}
+    kinds = [partial(figures.DRAWINGS[name], *args) for name, args in _started_ahead().values()]
+    kinds += [
+        partial(figures.logged_signals, Results(T, signals), "Logged signals of demo"),
+        partial(figures.learning_curve, np.arange(1, 6), {"e": 0.1 ** np.arange(5)}, "ILC"),
+        _sweep_line,
+    ]
+    for kind in kinds:
+        saved = _pixels(kind(), lambda f, t: f.savefig(t, dpi=figure_panels.DPI))
+        assert np.array_equal(_pixels(kind()), saved), kind
 
 
 def test_error_all_shows_variants_1e5_apart_on_log_axes() -> None:
