@@ -4,8 +4,8 @@ A new command is a module here with those four names, listed in COMMANDS (the or
 `ltvff -h`); ltvff.cli assembles them.
 """
 
-from . import blocks, bode, check, compare, learn, run, sweep
+from . import blocks, bode, check, compare, learn, run, serve, sweep
 
-COMMANDS = (run, compare, learn, sweep, check, blocks, bode)
+COMMANDS = (run, compare, learn, sweep, check, blocks, bode, serve)
 
 __all__ = ["COMMANDS"]

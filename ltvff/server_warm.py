@@ -1,0 +1,79 @@
+"""What the server loads before its first command, once: the modules the commands import when
+they run, every block type, numba's compiler set up, matplotlib's fonts and text layout.
+
+Nothing of ltvff's compile caches is loaded: no diagram is built or compiled here, so each
+command finds its loops and kernels on disk as a fresh process does (blocks.loop_cache), and
+says so when it compiles. Whatever a fresh process would print while importing these is
+printed by none of the server's commands, so a warm-up that warns is refused.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import os
+import warnings
+
+from blocks import LtvffError, block_types
+from blocks.forks import no_foreign_threads
+
+WARMED_MODULES = (
+    "numba",
+    "scipy.linalg",
+    "scipy.optimize",
+    "scipy.signal",
+    "ltvff.jobs",
+    "ltvff.drawing",
+    "ltvff.figures",
+    "ltvff.sweep",
+    "ltvff.learning",
+    "ltvff.loop_bode",
+)
+"""What the commands import when they run, less rerun (its runtime starts threads, which a
+process that forks may not have: blocks.forks), pyarrow, dask and python-control."""
+
+
+class WarmUpError(Exception):
+    """The warm-up did what a server may not keep from its commands: warned, or started a
+    thread."""
+
+
+def _next_integer(x: int) -> int:
+    return x + 1
+
+
+def warm_up() -> list[str]:
+    """Load and warm up what the commands use; return the files read besides modules, whose
+    change makes the server stale (matplotlib's rc file, style folder and font cache)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("once")  # as the commands' imports run (ltvff.cli.main)
+        for name in WARMED_MODULES:
+            importlib.import_module(name)
+        with contextlib.suppress(LtvffError):  # a type that fails to load fails in the command
+            block_types()
+        import numba
+
+        numba.njit(_next_integer)(1)  # the compiler's one-time set-up, on a function of its own
+        from ltvff import figures
+
+        figures.warm_up()
+    if caught:
+        first = caught[0]
+        raise WarmUpError(f"warming up warned ({first.category.__name__}: {first.message})")
+    if not no_foreign_threads():
+        raise WarmUpError("warming up started a thread, and a process with one may not fork")
+    return _matplotlib_files()
+
+
+def _matplotlib_files() -> list[str]:
+    import matplotlib
+    from matplotlib import font_manager
+
+    config = matplotlib.get_configdir()
+    cache = f"fontlist-v{font_manager.FontManager.__version__}.json"
+    return [
+        matplotlib.matplotlib_fname(),
+        os.path.join(config, "matplotlibrc"),
+        os.path.join(config, "stylelib"),
+        os.path.join(matplotlib.get_cachedir(), cache),
+    ]
