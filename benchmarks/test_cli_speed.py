@@ -1,7 +1,9 @@
 """The command line as a user waits for it: `ltvff run` of the paper scenario (figures and
 recording), `ltvff run --no-rerun` and `ltvff compare` (8 variants), each a subprocess on a warm
-cache, against the floor of every Python command here: `python -c "import numpy"`; and for
-reference `ltvff run` with its figures and recording made in its own process (no forks).
+cache, against the floor of every Python command here: `python -c "import numpy"`; the same
+three through the console script with a warm server running (`ltvff serve`, its own runtime
+folder); and for reference `ltvff run` with its figures and recording made in its own process
+(no forks).
 
     pytest benchmarks/test_cli_speed.py -q -s      # ~4 min on 2 cores
 
@@ -13,6 +15,7 @@ issue 12's targets are in seconds on the 2-core machine of the README.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -27,6 +30,7 @@ from ltvff.metrics import write_json
 RESULTS = "benchmarks/results/cli_speed.json"
 ROUNDS = 5
 LTVFF = (sys.executable, "-m", "ltvff.cli")
+CONSOLE = (str(Path(sys.executable).parent / "ltvff"),)  # the console script: uses a server
 ONE_PROCESS = (  # ltvff with its figures and recording made in its own process, for reference
     sys.executable,
     "-c",
@@ -39,7 +43,11 @@ ROWS = {
     "run_no_rerun": ((*LTVFF, "run", "--no-rerun", "--force", "--out"), 1.2),
     "compare": ((*LTVFF, "compare", "--force", "--out"), 2.0),
     "run_in_one_process": ((*ONE_PROCESS, "run", "--force", "--out"), None),
+    "run_served": ((*CONSOLE, "run", "--force", "--out"), 1.5),
+    "run_no_rerun_served": ((*CONSOLE, "run", "--no-rerun", "--force", "--out"), 1.2),
+    "compare_served": ((*CONSOLE, "compare", "--force", "--out"), 2.0),
 }
+SERVED_ENV: dict[str, str] = {}  # the served rows' environment: the server's runtime folder
 
 
 def _command(row: str, out: Path) -> list[str]:
@@ -49,17 +57,37 @@ def _command(row: str, out: Path) -> list[str]:
 
 def _seconds(row: str, out: Path) -> float:
     """Wall time of one subprocess of the row (its output discarded, its exit code checked)."""
+    env = {**os.environ, **SERVED_ENV} if row.endswith("_served") else None
     started = time.perf_counter()
-    subprocess.run(_command(row, out), check=True, capture_output=True)
+    subprocess.run(_command(row, out), check=True, capture_output=True, env=env)
     return time.perf_counter() - started
+
+
+def _serve(*args: str) -> str:
+    done = subprocess.run(
+        [*CONSOLE, "serve", *args], capture_output=True, text=True, env={**os.environ, **SERVED_ENV}
+    )
+    return done.stdout + done.stderr
+
+
+def _served_count() -> int:
+    status = _serve("--status")
+    assert "commands served" in status and "not used here" not in status, status
+    return int(status.split(" commands served")[0].rsplit(" ", 1)[-1])
 
 
 @pytest.fixture(scope="module")
 def out() -> Any:
     with tempfile.TemporaryDirectory(prefix="ltvff-cli-bench-") as folder:
-        for row in ROWS:  # the loops compiled and cached, the folders claimed: a warm start
-            _seconds(row, Path(folder))
-        yield Path(folder)
+        SERVED_ENV["XDG_RUNTIME_DIR"] = str(Path(folder) / "runtime")
+        (Path(folder) / "runtime").mkdir(mode=0o700)
+        assert "serving at" in _serve("--idle-timeout", "900")
+        try:
+            for row in ROWS:  # the loops compiled and cached, the folders claimed: a warm start
+                _seconds(row, Path(folder))
+            yield Path(folder)
+        finally:
+            _serve("--stop")
 
 
 @pytest.mark.parametrize("row", list(ROWS))
@@ -76,6 +104,8 @@ def test_report_cli_speed(
     for _ in range(ROUNDS):
         for row in ROWS:
             times[row].append(_seconds(row, out))
+    served = _served_count()
+    assert served >= 3 * (ROUNDS + 1), f"the served rows ran in their own processes ({served})"
     floor = min(times["floor"])
     numbers: dict[str, Any] = {"rounds": ROUNDS, "floor_s": floor}
     for row, (_, target) in ROWS.items():

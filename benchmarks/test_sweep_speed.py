@@ -3,12 +3,13 @@ blocks.ff.omega_s=1000:4000:20 --grid blocks.ff.zeta_s=0.05:0.5:10), with the de
 and with one RK4 substep (--set blocks.ff.substeps=1).
 
 Per run: the build (a rebuild, spec.build, against the worker's System.with_values), the
-Python overhead (a run in the worker less its build and its loop) and the loop alone (run_s).
+Python overhead (a run in the worker less its build and its loop) and the loop (run_s).
 Throughput on every core, against the loop alone on every core (cores / loop s per run), with
-the part of the pool's wall time that no run took (pool_outside_runs_ms). The
-sweep end to end, `ltvff sweep` as a subprocess, against `python -c "import numpy"`, with the
-part of it that is not the runs' (a sweep of one run). Targets
-(issue 12): >= 400 runs/s default, >= 1000 runs/s with one substep, <= 1.5 s end to end.
+the part of the pool's wall time that no run took (pool_outside_runs_ms) and the parent's CPU
+time in it (pool_parent_cpu_ms). The sweep end to end, `ltvff sweep` as a subprocess, against
+`python -c "import numpy"`, with the part of it that is not the runs' (a sweep of one run).
+Targets (issue 12): >= 400 runs/s default, >= 1000 runs/s with one substep, <= 1.5 s end to
+end.
 """
 
 from __future__ import annotations
@@ -80,15 +81,17 @@ def on_every_core(base: SweepBase) -> list[dict[str, Any]]:
     return rows
 
 
-def pool_pass(base: SweepBase) -> tuple[float, float]:
-    """The fastest of POOL_ROUNDS sweeps on every core: its seconds, and those of them that no
-    run took (the workers' start and end, handing runs over, a worker left without work)."""
+def pool_pass(base: SweepBase) -> tuple[float, float, float]:
+    """The fastest of POOL_ROUNDS sweeps on every core: its seconds, those of them that no run
+    took (the workers' start and end, handing runs over, a worker left without work), and the
+    parent's CPU seconds (forking the workers, handing runs over, reading rows), which the
+    workers' cores give up."""
     passes = []
     for _ in range(POOL_ROUNDS):
-        started = time.perf_counter()
+        started, cpu = time.perf_counter(), time.process_time()
         rows = on_every_core(base)
-        wall_s = time.perf_counter() - started
-        passes.append((wall_s, wall_s - sum(row["total_s"] for row in rows) / CORES))
+        wall_s, cpu_s = time.perf_counter() - started, time.process_time() - cpu
+        passes.append((wall_s, wall_s - sum(row["total_s"] for row in rows) / CORES, cpu_s))
     return min(passes)
 
 
@@ -143,22 +146,17 @@ def test_cli_sweep_end_to_end(benchmark: Any, setting: str) -> None:
 
 
 def per_run(base: SweepBase, setting: str) -> dict[str, float]:
-    """Seconds per run of each part, the fastest of ROUNDS passes over the plan in this
-    process (medians over the runs of a pass), and the sweep's throughput on every core."""
-    system = next(iter(base._systems.values()))
+    """Seconds per run of each part in the fastest of POOL_ROUNDS passes over the plan in this
+    process (medians over its runs: the parts of one pass add up), and the sweep's throughput
+    on every core."""
     rebuild_s = fastest(spec_of(setting).build, 10)
-    loop_s = min(
-        system.run(samples=3400, progress=False).metadata["timing"]["run_s"]
-        for _ in range(10 * ROUNDS)
-    )
-    passes = [in_process_rows(base) for _ in range(ROUNDS)]
+    parts = ("build_s", "run_s", "total_s")
+    passes = [in_process_rows(base) for _ in range(POOL_ROUNDS)]
     medians = [
-        {key: statistics.median(row[key] for row in rows) for key in ("build_s", "total_s")}
-        for rows in passes
+        {key: statistics.median(row[key] for row in rows) for key in parts} for rows in passes
     ]
-    build_s = min(m["build_s"] for m in medians)
-    total_s = min(m["total_s"] for m in medians)
-    wall_s, pool_s = pool_pass(base)
+    build_s, loop_s, total_s = (min(medians, key=lambda m: m["total_s"])[key] for key in parts)
+    wall_s, pool_s, parent_cpu_s = pool_pass(base)
     runs_per_s = len(PLAN.runs) / wall_s
     ideal = CORES / loop_s  # the loop alone on every core, nothing else
     return {
@@ -168,6 +166,7 @@ def per_run(base: SweepBase, setting: str) -> dict[str, float]:
         "overhead_ms": (total_s - build_s - loop_s) * 1e3,
         "in_process_ms": total_s * 1e3,
         "pool_outside_runs_ms": pool_s * 1e3,
+        "pool_parent_cpu_ms": parent_cpu_s * 1e3,
         "runs_per_s": runs_per_s,
         "loop_alone_runs_per_s": ideal,
         "ratio_to_loop_alone": runs_per_s / ideal,

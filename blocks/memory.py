@@ -14,6 +14,7 @@ import re
 from .errors import BuildError
 
 LIMIT_ENV = "LTVFF_MEMORY_LIMIT"
+MEMINFO = "/proc/meminfo"
 FLOAT_BYTES = 8
 _UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40, "P": 2**50}
 _SIZE = re.compile(r"^\s*(\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)\s*([KMGTP]?)(?:i?B)?\s*$", re.IGNORECASE)
@@ -33,11 +34,14 @@ def parse_size(text: str, key: str = LIMIT_ENV) -> int:
 
 def available_bytes() -> int:
     """Memory available to a new allocation now (Linux: MemAvailable), else physical memory."""
-    try:
-        with open("/proc/meminfo", encoding="ascii") as meminfo:
-            for line in meminfo:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
+    try:  # read in one system call, not as a text file: every run of a sweep asks
+        meminfo = os.open(MEMINFO, os.O_RDONLY)
+        try:
+            text = os.read(meminfo, 1 << 14)
+        finally:
+            os.close(meminfo)
+        start = text.index(b"MemAvailable:") + len(b"MemAvailable:")
+        return int(text[start : text.index(b"\n", start)].split()[0]) * 1024
     except (OSError, ValueError, IndexError):
         pass
     try:

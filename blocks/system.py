@@ -65,6 +65,12 @@ def _check_sample_time(Ts: Any) -> float:
     return float(Ts)
 
 
+def _check_mode(mode: Any) -> str:
+    if mode not in ("compiled", "python"):
+        raise BuildError(f"mode must be 'compiled' or 'python', got {mode!r}", "mode")
+    return str(mode)
+
+
 @functools.cache
 def versions() -> dict[str, str]:
     """Versions of Python and the packages that decide the numbers."""
@@ -97,9 +103,7 @@ class System:
     ) -> None:
         started = time.perf_counter()
         self.Ts = _check_sample_time(Ts)
-        if mode not in ("compiled", "python"):
-            raise BuildError(f"mode must be 'compiled' or 'python', got {mode!r}", "mode")
-        self.mode = mode
+        self.mode = _check_mode(mode)
         self.name = diagram.name
         self.spec = spec
         flat = diagram if isinstance(diagram, FlatDiagram) else flatten(diagram)
@@ -111,11 +115,21 @@ class System:
         self.blocks: Mapping[str, Block] = self.layout.blocks
         self.signals: Mapping[str, slice] = self.layout.signals
         self.states: Mapping[str, slice] = self.layout.states
-        self.logged: tuple[str, ...] = tuple(self._resolve_log(log))
-        if t_end is not None:
-            self.require_log_memory(self.samples_for(t_end), "sim.t_end")
         index = {b.path: i for i, b in enumerate(self.layout.block_layouts)}
         self.calls: tuple[int, ...] = tuple(index[path] for path in calls)
+        self._generate_loop(log)
+        self.build_s = time.perf_counter() - started
+        self._warnings_of: dict[tuple[str, ...], Counter[tuple[type, str]]] = {}
+        self.compile_s = 0.0
+        if mode == "compiled":
+            self._compile_now()
+
+    def _generate_loop(self, log: Sequence[str] | None) -> None:
+        """The signals logged (`log` as sim.log names them; None: every output) and the loop
+        that computes what a block reads or the log records, loaded in the system's mode."""
+        self.logged: tuple[str, ...] = tuple(self._resolve_log(log))
+        if self.t_end is not None:
+            self.require_log_memory(self.samples_for(self.t_end), "sim.t_end")
         logged = [(self.signals[name].start, self.signals[name].stop) for name in self.logged]
         self.source = generate_source(
             self.layout.block_layouts,
@@ -126,13 +140,23 @@ class System:
         )
         self.skipped: frozenset[str] = skipped_outputs(self.layout.block_layouts, logged)
         self.loop, self.digest, self.loop_reused = load_loop(
-            self.source, self.layout.block_layouts, mode == "python", self.name
+            self.source, self.layout.block_layouts, self.mode == "python", self.name
         )
-        self.build_s = time.perf_counter() - started
-        self._warnings_of: dict[tuple[str, ...], Counter[tuple[type, str]]] = {}
-        self.compile_s = 0.0
+
+    def logging(self, log: Sequence[str], mode: str = "compiled") -> System:
+        """This system logging only `log` (names as sim.log takes them), its bound blocks and
+        their arrays shared, its loop generated for that log in `mode`: the outputs that no
+        block reads and `log` leaves out are not computed (a sweep logs what it measures)."""
+        started = time.perf_counter()
+        derived = copy.copy(self)
+        derived.mode = _check_mode(mode)
+        derived._generate_loop(log)
+        derived._warnings_of = {}
+        derived.build_s = self.build_s + time.perf_counter() - started
+        derived.compile_s = 0.0
         if mode == "compiled":
-            self._compile_now()
+            derived._compile_now()
+        return derived
 
     def compiled(self) -> System:
         """This system with its loop compiled (or loaded from the cache): itself when it is;

@@ -8,6 +8,9 @@ times of their own (advance, RK4 stages).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Hashable
+from typing import TypeVar, cast
+
 import numpy as np
 
 from blocks import Block, BuildError, Param, kernel, register
@@ -20,6 +23,8 @@ from controllers.setpoint import (
     plan_scan_sequence,
     plan_snap_profile,
 )
+
+V = TypeVar("V")
 
 # The default scenario's move (docs/model.md section 8).
 DEFAULT_BOUNDS = {"distance": 0.03, "v_max": 0.125, "a_max": 5.0, "j_max": 500.0, "s_max": 1e5}
@@ -63,17 +68,30 @@ class PlannedSetpoint(Block):
 
     def check(self) -> None:
         try:
-            self._plan(None)
+            self._kept_plan(None)
         except ValueError as exc:  # the planner's messages start with the argument's name
             raise BuildError(str(exc), str(exc).split()[0]) from None
 
     def _planned(self, dt: float | None) -> SnapProfile | ScanSequence:
         """The plan at the block's sample time dt (used only when rounding to samples)."""
         if not self.round_to_samples:
-            return self._plan(None)
+            return self._kept_plan(None)
         if dt is None:
             raise ValueError("round_to_samples needs the sample time: pass Ts")
-        return self._plan(dt)
+        return self._kept_plan(dt)
+
+    def _kept_plan(self, Ts: float | None) -> SnapProfile | ScanSequence:
+        """_plan(Ts), made once per block and sample time (a frozen plan of read-only arrays):
+        a sweep's every run reads it."""
+        return self._kept(("plan", Ts), lambda: self._plan(Ts))
+
+    def _kept(self, key: Hashable, make: Callable[[], V]) -> V:
+        """make(), made once per block for `key`: what a block derives from its values stays
+        right, for a new value makes a new block."""
+        kept = self.__dict__.setdefault("_derived", {})
+        if key not in kept:
+            kept[key] = make()
+        return cast(V, kept[key])
 
     def plan(self, Ts: float | None = None) -> SnapProfile | ScanSequence:
         """The setpoint as planned in a diagram of base sample time Ts (needed when rounding)."""
@@ -109,7 +127,7 @@ class Setpoint(PlannedSetpoint):
 
     def scan_interval(self, Ts: float | None = None) -> tuple[float, float]:
         """(start, end) of the constant-velocity phase [s], in a diagram of sample time Ts."""
-        return self.plan(Ts).scan_interval
+        return self._kept(("scan_interval", Ts), lambda: self.plan(Ts).scan_interval)
 
 
 @register

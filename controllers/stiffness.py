@@ -164,8 +164,9 @@ class Stiffness(NamedTuple):
         return max(1, math.ceil(self.steps))
 
 
-Gains = Callable[[FloatArray], tuple[FloatArray, FloatArray]]
-"""t -> (k1, k2) of an inverse's A(t) = [[0, 1], [k2, k1]] at the times t (any shape)."""
+Gains = Callable[[Any], tuple[Any, Any]]
+"""t -> (k1, k2) of an inverse's A(t) = [[0, 1], [k2, k1]] at the times t (any shape; a float
+for one time, where scalars are cheaper than arrays, with the same values)."""
 
 
 def stiffest_point(
@@ -180,13 +181,16 @@ def stiffest_point(
     the worst point's steps are exact."""
     grid = checked_times(times)
     k1, k2 = gains_at(grid) if grid_gains is None else grid_gains
+    evaluated: dict[float, tuple[Any, Any]] = {}  # the gains at the times refined_near tried
 
     def minus_steps(t: float) -> float:
         """Minus the steps per sample needed at the time t: minimised by refined_near."""
-        return -_most_steps_at(*gains_at(np.asarray(t, dtype=float)), Ts)
+        evaluated[t] = gains_at(t)
+        return -_most_steps_at(*evaluated[t], Ts)
 
     t_worst, _ = refined_near(minus_steps, grid, *_worst_sample(k1, k2, Ts))
-    lam = inverse_eigenvalues(*gains_at(np.array([t_worst])))[:, 0]
+    gains = evaluated[t_worst] if t_worst in evaluated else gains_at(t_worst)
+    lam = inverse_eigenvalues(*gains)
     needed = rk4_steps_needed(lam, Ts)
     worst = int(np.argmax(needed))
     return Stiffness(t_worst, complex(lam[worst]), float(needed[worst]))
@@ -198,7 +202,10 @@ def _most_steps_at(k1: float, k2: float, Ts: float) -> float:
     the refinement, which evaluates single times, where array calls cost more than arithmetic."""
     half = float(k1) / 2.0
     root = complex(np.sqrt(half * half + float(k2) + 0j))
-    plus, minus = _steps_tabulated(half + root, Ts), _steps_tabulated(half - root, Ts)
+    plus = _steps_tabulated(half + root, Ts)
+    if root.real == 0.0:  # conjugate eigenvalues (or a double one): the same steps
+        return plus
+    minus = _steps_tabulated(half - root, Ts)
     return plus if plus >= minus or plus != plus else minus
 
 

@@ -35,12 +35,14 @@ _RATIO_TOLERANCE = 1e-6  # relative: how far T_w / Ts may sit off an integer
 
 def _sample_time(t: np.ndarray) -> float:
     """Ts of a uniformly spaced time vector (from its ends: the least rounding)."""
-    if t.ndim != 1 or t.shape[0] < 2 or not np.all(np.isfinite(t)):
+    if t.ndim != 1 or t.shape[0] < 2 or not np.isfinite(t).all():
         raise LtvffError("must be a finite 1-D time vector of at least two samples", "t")
     Ts = float(t[-1] - t[0]) / (t.shape[0] - 1)
     # np.allclose(np.diff(t), Ts, rtol=_RATIO_TOLERANCE, atol=0) for finite times, without the
     # overhead that made it a quarter of the metrics' time
-    if not (Ts > 0 and np.all(np.abs(np.diff(t) - Ts) <= _RATIO_TOLERANCE * Ts)):
+    off = t[1:] - t[:-1]
+    off -= Ts
+    if not (Ts > 0 and (np.abs(off, out=off) <= _RATIO_TOLERANCE * Ts).all()):
         raise LtvffError("must be uniformly spaced and increasing", "t")
     return Ts
 
@@ -79,27 +81,34 @@ def _scan_samples(scan_interval: tuple[float, float], t: np.ndarray, Ts: float) 
 
 
 def _window_sums(x: np.ndarray, n: int) -> np.ndarray:
-    """Sum of every window of n consecutive samples of x (len(x) - n + 1 of them), in O(N).
+    """Sum of every window of n consecutive samples of x and of x^2 (len(x) - n + 1 of each,
+    as the rows of the result), in O(N).
 
     Prefix sums restart every n samples: window j n + o is the tail of block j from o plus
     the head of block j + 1 up to o, each summed over fewer than n samples.
     """
-    blocks = -(-x.shape[0] // n) + 1  # the last block of zeros completes the last windows
-    padded = np.zeros(blocks * n)
-    padded[: x.shape[0]] = x
-    prefix = np.zeros((blocks, n + 1))
-    np.cumsum(padded.reshape(blocks, n), axis=1, out=prefix[:, 1:])
-    sums = (prefix[:-1, n:] - prefix[:-1, :n]) + prefix[1:, :n]
-    return sums.ravel()[: x.shape[0] - n + 1]
+    length = x.shape[0]
+    blocks = -(-length // n) + 1  # the last block of zeros completes the last windows
+    padded = np.zeros((2, blocks * n))
+    padded[0, :length] = x
+    np.multiply(x, x, out=padded[1, :length])
+    prefix = np.zeros((2, blocks, n + 1))
+    np.cumsum(padded.reshape(2, blocks, n), axis=2, out=prefix[:, :, 1:])
+    sums = prefix[:, :-1, n:] - prefix[:, :-1, :n]
+    sums += prefix[:, 1:, :n]
+    return sums.reshape(2, -1)[:, : length - n + 1]
 
 
 def moving_mean_std(e: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Mean and population standard deviation of every window of n samples of e, in O(N)."""
     centre = float(np.mean(e))
-    d = e - centre
-    mean = _window_sums(d, n) / n
-    variance = _window_sums(d * d, n) / n - mean * mean
-    return mean + centre, np.sqrt(np.maximum(variance, 0.0))
+    sums = _window_sums(e - centre, n)
+    sums /= n
+    mean, variance = sums
+    variance -= mean * mean
+    np.maximum(variance, 0.0, out=variance)
+    mean += centre
+    return mean, np.sqrt(variance, out=variance)
 
 
 def error_metrics(
@@ -118,22 +127,24 @@ def error_metrics(
     Ts = _sample_time(t)
     if e.shape != t.shape:
         raise LtvffError(f"must be a 1-D array like t {t.shape}, got shape {e.shape}", "e")
-    if not np.all(np.isfinite(e)):
+    if not np.isfinite(e).all():
         raise LtvffError("has non-finite values", "e")
     n = window_samples(T_w, Ts)
-    scan = e[_scan_samples(scan_interval, t, Ts)]
+    samples = _scan_samples(scan_interval, t, Ts)
+    scan = e[samples]
     if scan.shape[0] < n:
         raise LtvffError(
             f"holds {scan.shape[0]} samples, fewer than the window T_w = {T_w:g} s ({n} samples)",
             "scan_interval",
         )
     ma, msd = moving_mean_std(scan, n)
+    size = np.abs(e)
     return {
-        "scan_max_abs_e": float(np.max(np.abs(scan))),
-        "scan_rms_e": float(np.sqrt(np.mean(scan * scan))),
-        "scan_max_abs_ma": float(np.max(np.abs(ma))),
-        "scan_max_msd": float(np.max(msd)),
-        "max_abs_e": float(np.max(np.abs(e))),
+        "scan_max_abs_e": float(size[samples].max()),
+        "scan_rms_e": math.sqrt((scan * scan).mean()),
+        "scan_max_abs_ma": float(np.abs(ma, out=ma).max()),
+        "scan_max_msd": float(msd.max()),
+        "max_abs_e": float(size.max()),
     }
 
 

@@ -57,12 +57,13 @@ class StaticCompliance:
         return np.asarray(_horner(_operand(r), self._coefficients[min(derivative, 5)]))
 
     def derivatives(self, r: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """C(r), C'(r) and C''(r), the inputs of the LTV feedforward."""
-        x, (C, C_r, C_rr) = _operand(r), self._coefficients[:3]
+        """C(r), C'(r) and C''(r), the inputs of the LTV feedforward (float64 scalars at one
+        position: what is computed from them stays scalar arithmetic)."""
+        x = _operand(r)
         return (
-            np.asarray(_horner(x, C)),
-            np.asarray(_horner(x, C_r)),
-            np.asarray(_horner(x, C_rr)),
+            _horner(x, self._coefficients[0]),
+            _horner(x, self._coefficients[1]),
+            _horner(x, self._coefficients[2]),
         )
 
 

@@ -8,18 +8,21 @@ beside a run of a few milliseconds, and smaller ones at the end, so that they fi
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import logging
 import math
 import multiprocessing
 import os
+import queue
 import signal
 import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Iterable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection, wait
 from typing import Any, Protocol
 
 import threadpoolctl
@@ -58,7 +61,6 @@ class InProcess:
             yield run_one(base, run)
 
 
-_WORKER_BASE: SweepBase | None = None
 _RESIDENT: dict[str, SweepBase] = {}  # a Dask worker's base of the sweep it runs
 
 
@@ -79,9 +81,7 @@ def _exit_with_parent(parent: int) -> None:
     os._exit(1)
 
 
-def _start_worker(base: SweepBase) -> None:
-    global _WORKER_BASE
-    _WORKER_BASE = base
+def _start_worker() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the sweep, not each worker
     threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
     # One BLAS thread per worker: the pools of OpenBLAS threads of several processes spin on
@@ -89,9 +89,33 @@ def _start_worker(base: SweepBase) -> None:
     threadpoolctl.threadpool_limits(1)
 
 
-def _run_in_worker(runs: list[PlannedRun]) -> list[dict[str, Any]]:
-    assert _WORKER_BASE is not None
-    return [run_one(_WORKER_BASE, run) for run in runs]
+@functools.cache
+def _warm_threadpoolctl() -> None:
+    """threadpoolctl's first look at the BLAS libraries, done once in the parent: its first
+    call in a process takes 12 ms, and each forked worker's limit then 4 (they still look up
+    the libraries loaded then themselves)."""
+    threadpoolctl.ThreadpoolController()
+
+
+def _serve(connection: Connection, base: SweepBase) -> None:
+    """A local worker's life: the runs of each task it is handed, their rows sent back, until
+    it is told to stop (None) or its parent is gone. Tasks are read as they arrive, by a
+    thread of their own: a parent handing over a task larger than the pipe holds never waits
+    on a worker that waits for it to read rows."""
+    _start_worker()
+    tasks: queue.SimpleQueue[list[PlannedRun] | None] = queue.SimpleQueue()
+    threading.Thread(target=_receive, args=(connection, tasks), daemon=True).start()
+    with contextlib.suppress(OSError):  # the parent is gone: no one reads the rows
+        while (runs := tasks.get()) is not None:
+            connection.send([run_one(base, run) for run in runs])
+
+
+def _receive(connection: Connection, tasks: queue.SimpleQueue[list[PlannedRun] | None]) -> None:
+    """Every task handed to this worker, in order, then None (told to stop, or no parent)."""
+    with contextlib.suppress(EOFError, OSError):
+        while (runs := connection.recv()) is not None:
+            tasks.put(runs)
+    tasks.put(None)
 
 
 def batch_size(paces: Iterable[float], remaining: int | None = None, workers: int = 1) -> int:
@@ -114,9 +138,46 @@ def _context() -> multiprocessing.context.BaseContext:
     return multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
 
 
+class _Worker:
+    """A local worker process and the tasks handed to it that it has not answered yet, oldest
+    first: each its runs, and whether it is a suspect's, run alone."""
+
+    def __init__(self, context: multiprocessing.context.BaseContext, base: SweepBase) -> None:
+        self.connection, theirs = context.Pipe()
+        self.process = context.Process(target=_serve, args=(theirs, base), daemon=True)
+        self.process.start()
+        theirs.close()  # the worker's end: a worker that dies closes it, and a read sees it
+        self.tasks: deque[tuple[list[PlannedRun], bool]] = deque()
+
+    def hand(self, runs: list[PlannedRun], alone: bool) -> None:
+        """Hand `runs` over as one task (a worker that is gone leaves it unanswered)."""
+        self.tasks.append((runs, alone))
+        with contextlib.suppress(OSError):
+            self.connection.send(runs)
+
+    def answers(self) -> Iterator[list[dict[str, Any]]]:
+        """The rows of the tasks it has answered so far, oldest first; stops early when the
+        worker has died (its other tasks unanswered)."""
+        while self.tasks and self.connection.poll():
+            try:
+                rows = self.connection.recv()
+            except (EOFError, OSError):
+                return
+            self.tasks.popleft()
+            yield rows
+
+    def stop(self) -> None:
+        """Tell the process to end once it has nothing left to do (it may be gone already)."""
+        with contextlib.suppress(OSError):
+            self.connection.send(None)
+        self.connection.close()
+
+
 class Processes:
-    """A pool of local worker processes (default: one per core), a bounded number of runs in
-    flight so that rows stream back and a dead worker costs only the runs it held."""
+    """A pool of local worker processes (default: one per core), each holding a bounded number
+    of tasks (runs handed over together) so that rows stream back, and a dead worker costs only
+    the runs it held: each is run again alone on a new worker, and is lost if that one dies too.
+    The parent hands tasks over and reads rows on pipes, one per worker, from one thread."""
 
     def __init__(self, workers: int | None = None) -> None:
         if workers is not None and (isinstance(workers, bool) or workers < 1):
@@ -126,73 +187,82 @@ class Processes:
         self.workers = workers or os.cpu_count() or 1
 
     def run(self, base: SweepBase, runs: Sequence[PlannedRun]) -> Iterator[dict[str, Any]]:
-        pending: deque[PlannedRun] = deque(runs)
-        suspects: deque[PlannedRun] = deque()  # in flight when a worker died: rerun alone
         versions()  # looked up here once, not by each forked worker at its first run
-        while pending or suspects:
-            others = set(multiprocessing.active_children())
-            pool = ProcessPoolExecutor(
-                self.workers, mp_context=_context(), initializer=_start_worker, initargs=(base,)
-            )
-            try:
-                yield from self._drain(pool, pending, suspects)
-            except BaseException:
-                pool.shutdown(wait=False, cancel_futures=True)
-                for child in set(multiprocessing.active_children()) - others:
-                    child.terminate()  # the pool's workers: an interrupt stops their runs too
-                raise
-            pool.shutdown(wait=True)
-
-    def _drain(
-        self,
-        pool: ProcessPoolExecutor,
-        pending: deque[PlannedRun],
-        suspects: deque[PlannedRun],
-    ) -> Iterator[dict[str, Any]]:
-        """Run until the queues are empty or the pool breaks (a worker died)."""
-        in_flight: dict[Future[list[dict[str, Any]]], tuple[list[PlannedRun], bool]] = {}
-        paces: deque[float] = deque(maxlen=MAX_BATCH)  # total_s of the latest runs
-        broken, tasks = False, TASKS_PER_WORKER * self.workers
-        while in_flight or (not broken and (pending or suspects)):
-            if not broken and not in_flight and suspects:  # a suspect runs on its own
-                broken = not self._submit(pool, suspects, 1, in_flight, alone=True)
-            while not broken and not suspects and pending and len(in_flight) < tasks:
-                size = batch_size(paces, len(pending), self.workers)
-                broken = not self._submit(pool, pending, size, in_flight, alone=False)
-            if not in_flight:
-                break
-            done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
-            for future in done:
-                runs, alone = in_flight.pop(future)
-                try:
-                    rows = future.result()
-                except BrokenProcessPool:
-                    broken = True
-                    if alone:
-                        yield empty_row(runs[0], "lost", LOST)
-                    else:
-                        suspects.extend(runs)
-                    continue
-                paces.extend(row["total_s"] for row in rows)
-                yield from rows
-
-    @staticmethod
-    def _submit(
-        pool: ProcessPoolExecutor,
-        queue: deque[PlannedRun],
-        size: int,
-        in_flight: dict[Future[list[dict[str, Any]]], tuple[list[PlannedRun], bool]],
-        alone: bool,
-    ) -> bool:
-        """Hand the next `size` runs of `queue` to the pool as one task; False (runs kept) if
-        the pool has broken."""
-        runs = [queue.popleft() for _ in range(min(size, len(queue)))]
+        context = _context()
+        if context.get_start_method() == "fork":
+            _warm_threadpoolctl()
+        work = _Work(deque(runs), self.workers, lambda: _Worker(context, base))
+        pool = [work.new_worker() for _ in range(min(self.workers, len(runs)))]
         try:
-            in_flight[pool.submit(_run_in_worker, runs)] = (runs, alone)
-        except BrokenProcessPool:
-            queue.extendleft(reversed(runs))
-            return False
-        return True
+            for worker in pool:
+                work.feed(worker)
+            while busy := [worker for worker in pool if worker.tasks]:
+                wait([handle for w in busy for handle in (w.connection, w.process.sentinel)])
+                for i, worker in enumerate(pool):
+                    pool[i], rows = work.collected(worker)
+                    yield from rows
+        except BaseException:
+            for worker in pool:
+                worker.process.terminate()  # an interrupt stops their runs too
+            _join(pool)
+            raise
+        for worker in pool:
+            worker.stop()
+        _join(pool)  # ending together
+
+
+@dataclass
+class _Work:
+    """The runs of a local pool still to hand over (pending; suspects: in a task of a worker
+    that died, run alone) and the seconds of the latest runs, which size the tasks."""
+
+    pending: deque[PlannedRun]
+    workers: int
+    new_worker: Callable[[], _Worker]
+    suspects: deque[PlannedRun] = field(default_factory=deque)
+    paces: deque[float] = field(default_factory=lambda: deque(maxlen=MAX_BATCH))
+
+    def collected(self, worker: _Worker) -> tuple[_Worker, list[dict[str, Any]]]:
+        """The rows `worker` has sent, and the worker to hand the next tasks (fed already,
+        before the rows are read): itself, or a new one when it has died (its runs lost or
+        suspects)."""
+        rows = [row for answer in worker.answers() for row in answer]
+        self.paces.extend(row["total_s"] for row in rows)
+        if not worker.process.is_alive():
+            rows += _unanswered(worker, self.suspects)
+            worker = self.new_worker()
+        self.feed(worker)
+        return worker, rows
+
+    def feed(self, worker: _Worker) -> None:
+        """Hand `worker` a suspect alone when it holds nothing, else the next runs, up to
+        TASKS_PER_WORKER tasks (none beside a suspect's)."""
+        if self.suspects and not worker.tasks:
+            worker.hand([self.suspects.popleft()], alone=True)
+            return
+        pending = self.pending
+        while pending and len(worker.tasks) < TASKS_PER_WORKER and not _holds_suspect(worker):
+            size = batch_size(self.paces, len(pending), self.workers)
+            worker.hand([pending.popleft() for _ in range(min(size, len(pending)))], alone=False)
+
+
+def _holds_suspect(worker: _Worker) -> bool:
+    return any(alone for _, alone in worker.tasks)
+
+
+def _unanswered(worker: _Worker, suspects: deque[PlannedRun]) -> list[dict[str, Any]]:
+    """The tasks a dead worker held: a suspect's run is lost (its row), the others' runs are
+    suspects."""
+    lost = [empty_row(runs[0], "lost", LOST) for runs, alone in worker.tasks if alone]
+    suspects.extend(run for runs, alone in worker.tasks if not alone for run in runs)
+    worker.tasks.clear()
+    worker.process.join()
+    return lost
+
+
+def _join(pool: Iterable[_Worker]) -> None:
+    for worker in pool:
+        worker.process.join()
 
 
 class Dask:

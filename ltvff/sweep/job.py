@@ -122,6 +122,22 @@ def check_plan(bases: Mapping[str | None, Spec], plan: SweepPlan) -> SweepPlan:
     return replace(plan, untaken={name: keys for name, keys in untaken.items() if keys})
 
 
+def _check_overrides(
+    overrides: Sequence[tuple[str, Any]], found: Mapping[str | None, Variant], plan: SweepPlan
+) -> None:
+    """Every --set value of a block parameter accepted by its block in each variant that takes
+    it and whose runs do not all set it (value_problem: its kind, shape and bounds), as
+    `ltvff run` refuses it: a value its block refuses would fail every run."""
+    for key, value in overrides:
+        for name, variant in found.items():
+            if key in variant.not_applied or key in plan.taken(name):
+                continue
+            why = value_problem(variant.spec, key, value)
+            if why is not None:
+                by = "" if name is None else f"refused by variant {name}: "
+                raise BuildError(f"{by}{why}", key)
+
+
 def _check_study(base: SweepBase, plan: SweepPlan) -> None:
     """The study of each variant's first run checked on a build that does not compile (its
     scanning interval and window, the signals it reads logged): a mistake there would fail
@@ -144,11 +160,12 @@ def _check_study(base: SweepBase, plan: SweepPlan) -> None:
 def fitted_plan(base: SweepBase, plan: SweepPlan) -> SweepPlan:
     """The plan fitted to the variants it runs and checked as far as it can be before a run,
     for `ltvff sweep` and `ltvff check` alike: the --set keys (the rule of
-    ltvff.variants.variants, over the swept variants), the swept keys and values (check_plan),
-    and each variant's study (_check_study)."""
+    ltvff.variants.variants, over the swept variants) and values (_check_overrides), the swept
+    keys and values (check_plan), and each variant's study (_check_study)."""
     found = _swept(base, plan)
     refuse_untaken(base.spec.overrides, found)
     fitted = check_plan({name: variant.spec for name, variant in found.items()}, plan)
+    _check_overrides(base.spec.overrides, found, fitted)
     _check_study(base, fitted)
     return fitted
 

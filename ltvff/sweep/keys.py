@@ -31,6 +31,8 @@ def numeric_key(spec: Spec, key: str) -> bool:
 
 def _shape(value: Any) -> tuple[int, ...] | str:
     """The array shape of a number value (its text when it makes no array)."""
+    if isinstance(value, int | float):
+        return ()
     try:
         return np.shape(value)
     except ValueError:

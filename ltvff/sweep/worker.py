@@ -1,6 +1,8 @@
 """One run of a sweep, wherever it executes: the spec with the run's values set, its system
 made (the worker's system of the same structure with the run's numbers set, System.with_values,
-or built), run and measured into one row."""
+or built), run and measured into one row. A run logs only the signals its study reads (unless
+each run's results are saved): the outputs nothing else reads, such as the beam's shape, are
+not computed."""
 
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ from blocks.spec import set_dotted
 from ltvff.jobs import Outcome
 from ltvff.metrics import METRIC_KEYS, error_metrics
 from ltvff.settings import StudySettings, study_settings
-from ltvff.study import logged, resolve_study
+from ltvff.study import logged, resolve_study, study_signals
 from ltvff.variants import Variant, base_variant, variants
 
 from .keys import loop_signature, numeric_key
@@ -31,14 +33,19 @@ TIMING_COLUMNS = ("build_s", "compile_s", "run_s", "total_s")
 @dataclass
 class SweepBase:
     """The spec a sweep varies, with its variants resolved once per worker and the systems
-    the worker built, one per structure (the numbers of each run are set in them)."""
+    the worker built, one per structure and signals logged (the numbers of each run are set in
+    them), beside the system of each structure logging what its spec logs."""
 
     spec: Spec
     mode: str = "compiled"
     save_to: Path | None = None  # a folder for each run's results.npz, when wanted
     _variants: dict[str | None, Variant] = field(default_factory=dict, repr=False)
-    _reusable: dict[str | None, dict[str, bool]] = field(default_factory=dict, repr=False)
+    _reusable: dict[tuple[Any, ...], tuple[dict[str, bool], dict[str, bool]]] = field(
+        default_factory=dict, repr=False
+    )
     _systems: dict[tuple[Any, ...], System] = field(default_factory=dict, repr=False)
+    _as_specified: dict[tuple[Any, ...], System] = field(default_factory=dict, repr=False)
+    _logs: dict[tuple[Any, ...], tuple[Any, ...]] = field(default_factory=dict, repr=False)
 
     def variant(self, name: str | None) -> Variant:
         """Variant `name` (None: the spec itself), overrides applied where it takes them;
@@ -63,34 +70,71 @@ class SweepBase:
         return Spec(data, base.source, base.extra_sections, overrides)
 
     def system_for(self, run: PlannedRun, spec: Spec) -> System:
-        """The system of `spec`, the run's: the worker's system of the same structure with the
-        run's numbers set (System.with_values: no rebuild, no recompile), else built, and kept
-        for the next runs of its structure."""
+        """The system of `spec`, the run's, logging what its study reads (measured_log): the
+        worker's system of the same structure and log with the run's numbers set
+        (System.with_values: no rebuild, no recompile), else built, and kept for the next runs
+        of its structure."""
         numbers, structure = self._split(run)
-        built = self._systems.get(structure)
-        if built is not None:
-            try:
-                return built.with_values(numbers, spec.data)
-            except LtvffError:
-                pass  # the build says what is wrong with these values, as it would anyway
-        system = spec.build(mode=self.mode)
-        self._systems.setdefault(structure, system)
+        as_specified = self._as_specified.get(structure)
+        if as_specified is not None:
+            built = self._systems.get(self._measured_log(structure, spec, as_specified))
+            if built is not None:
+                try:
+                    return built.with_values(numbers, spec.data)
+                except LtvffError:
+                    pass  # the build says what is wrong with these values, as it would anyway
+        as_specified = spec.build(mode="python")  # checked and bound; its loop not compiled
+        self._as_specified.setdefault(structure, as_specified)
+        structure_and_log = self._measured_log(structure, spec, as_specified)
+        system = as_specified.logging(structure_and_log[-1], self.mode)
+        self._systems.setdefault(structure_and_log, system)
         return system
+
+    def _measured_log(
+        self, structure: tuple[Any, ...], spec: Spec, system: System
+    ) -> tuple[Any, ...]:
+        """The structure with the signals a run of `spec` logs (measured_log), found once per
+        structure and study settings."""
+        try:
+            settings: StudySettings | None = study_settings(spec)
+        except LtvffError:
+            settings = None  # the run fails on them, as it would
+        key = (structure, settings)
+        if key not in self._logs:
+            self._logs[key] = (*structure, self.measured_log(settings, system))
+        return self._logs[key]
+
+    def measured_log(self, settings: StudySettings | None, system: System) -> tuple[str, ...]:
+        """The signals a run of study `settings` logs, `system` (of its structure) logging what
+        its spec says: those its study reads (ltvff.study.study_signals) when every one of
+        them is logged there and the runs' results are not saved, else all of them (a study
+        that fails, or reads a signal not logged, then fails in the run as it would)."""
+        if self.save_to is not None or settings is None:
+            return system.logged
+        try:
+            reads = study_signals(settings, system)
+        except LtvffError:
+            return system.logged
+        if any(signal not in system.logged for signal in reads):
+            return system.logged
+        return tuple(signal for signal in system.logged if signal in reads)
 
     def _split(self, run: PlannedRun) -> tuple[dict[str, Any], tuple[Any, ...]]:
         """The run's values that System.with_values sets ('block.param': a number of a top-level
         block that sizes nothing), and what else decides its system: the variant, the keys,
         the other values (the shapes of the numbers; the study's settings do not count)."""
-        if run.variant not in self._reusable:
+        keys = (run.variant, tuple(run.values))
+        if keys not in self._reusable:
             spec = self.variant(run.variant).spec
-            self._reusable[run.variant] = {
+            reusable = {
                 key: key.count(".") == 2 and key.startswith("blocks.") and numeric_key(spec, key)
                 for key in run.values
             }
-        reusable = self._reusable[run.variant]
-        numbers = {k.partition(".")[2]: v for k, v in run.values.items() if reusable.get(k)}
-        same = {k: bool(reusable.get(k)) or k.startswith("study.") for k in run.values}
-        return numbers, (run.variant, tuple(run.values), loop_signature(run.values, same))
+            same = {key: reusable[key] or key.startswith("study.") for key in run.values}
+            self._reusable[keys] = reusable, same
+        reusable, same = self._reusable[keys]
+        numbers = {k.partition(".")[2]: v for k, v in run.values.items() if reusable[k]}
+        return numbers, (*keys, loop_signature(run.values, same))
 
     def __getstate__(self) -> dict[str, Any]:
         # workers resolve the variants themselves

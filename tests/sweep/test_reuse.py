@@ -105,3 +105,19 @@ def test_each_dask_task_brings_a_copy_of_the_base_yet_builds_once(builds: list[S
     assert len(builds) == 1 and [row["status"] for row in rows] == ["ok"] * 3
     run_resident(SweepBase(load_scenario(None, [*SHORT, *FAR])), plan.runs[0])
     assert len(builds) == 2  # another sweep: its own build
+
+
+def test_a_run_logs_what_its_study_reads_unless_its_results_are_saved(tmp_path) -> None:
+    """The paper study reads the error, the feedforward force, the setpoint's reference and the
+    POI driving the plant: a sweep's run logs these alone, and the beam's outputs that no block
+    reads (its shape at 21 display points, its sensors, its rigid-body position) are not
+    computed. A sweep that saves each run's results logs everything the spec logs."""
+    spec = load_scenario(None, SHORT)
+    run = make_plan([parse_grid("blocks.ff.omega_s=1800")]).runs[0]
+    base = SweepBase(spec)
+    measured = base.system_for(run, base.spec_for(run))
+    assert sorted(measured.logged) == ["err.y", "ff.u", "poi.r_p", "setpoint.ref"]
+    assert {"plant.shape", "plant.y_sensors", "plant.y_rb"} <= measured.skipped
+    saving = SweepBase(spec, save_to=tmp_path)
+    saved = saving.system_for(run, saving.spec_for(run))
+    assert saved.logged == tuple(spec.data["sim"]["log"]) and not saved.skipped

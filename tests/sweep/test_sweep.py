@@ -7,6 +7,7 @@ import csv
 import json
 import math
 import re
+import threading
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -448,3 +449,24 @@ def test_unknown_variants_and_plain_diagrams_are_refused(base_spec, tmp_path) ->
             plain, make_plan([parse_grid("blocks.ff.zeta_s=0.1,0.2")]), tmp_path, report=quiet
         )
     assert error.value.key == "study"
+
+
+def test_tasks_and_rows_larger_than_a_pipe_holds_get_through(monkeypatch) -> None:
+    """A worker sends the rows of one task while its parent hands it the next: neither waits
+    for the other to read, however much more than a pipe holds both are."""
+    from ltvff.sweep import executors
+
+    payload = "x" * 2**20  # a MiB in every run and every row: far beyond a pipe's buffer
+
+    def large_row(base: SweepBase, run: PlannedRun) -> dict[str, Any]:
+        return {"run": run.index, "total_s": 1e-3, "payload": payload}
+
+    monkeypatch.setattr(executors, "run_one", large_row)  # forked workers run it too
+    runs = [PlannedRun(i, None, {"blocks.ff.omega_s": payload}) for i in range(12)]
+    rows: list[dict[str, Any]] = []
+    base = SweepBase(load_scenario(None, SHORT))
+    sweep = threading.Thread(target=lambda: rows.extend(Processes(2).run(base, runs)), daemon=True)
+    sweep.start()
+    sweep.join(60)
+    assert not sweep.is_alive(), "the parent and a worker wait for each other"
+    assert sorted(row["run"] for row in rows) == list(range(12))

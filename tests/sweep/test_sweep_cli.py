@@ -111,6 +111,27 @@ def test_bad_sweeps_exit_2_naming_the_culprit(tmp_path, capsys, arguments, messa
     assert message in error and "Traceback" not in error
 
 
+@pytest.mark.parametrize("value", ["abc", "-1", "[0.1, 0.2]"])
+def test_a_set_value_its_block_refuses_stops_the_sweep_before_any_run(
+    tmp_path, capsys, value
+) -> None:
+    """A --set value that its block refuses would fail every run: the sweep refuses it as
+    `ltvff run` does (the same one line, exit 2) before any run, and writes nothing; swept,
+    it is replaced in every run, and nothing is refused."""
+    assignment = ["--set", f"blocks.ff.zeta_s={value}"]
+    run = ["run", *SET, *assignment, "--no-rerun", "--out", str(tmp_path / "run")]
+    assert main(run) == EXIT_BAD_INPUT
+    refusal = capsys.readouterr().err
+    assert refusal.startswith("ltvff: error: blocks.ff.zeta_s: ") and refusal.count("\n") == 1
+    out, grid = tmp_path / "sweep", ["--grid", "blocks.ff.omega_s=1000:2000:3"]
+    assert main(["sweep", *SET, *assignment, *grid, "--out", str(out)]) == EXIT_BAD_INPUT
+    assert capsys.readouterr().err == refusal
+    assert not out.exists() or not any(out.iterdir())
+    swept = [*grid, "--grid", "blocks.ff.zeta_s=0.2", "--workers", "0"]
+    assert main(["sweep", *SET, *assignment, *swept, "--out", str(out)]) == EXIT_OK
+    assert [row["status"] for row in _rows(out / "runs.csv")] == ["ok"] * 3
+
+
 def _start(out: Path) -> subprocess.Popen[str]:
     command = [
         sys.executable,
