@@ -81,10 +81,12 @@ def test_trial_0_is_the_run_of_the_spec(learned, tmp_path):
 def test_the_filtered_law_settles_at_once_on_the_model_plant(learned):
     """On a plant equal to its model the first step removes what the filter lets it, and the
     filtered law then stays where it is (it never rises: the learned part is filtered again each
-    trial, and nothing is left to learn below the cutoff)."""
+    trial, and nothing is left to learn below the cutoff). "Stays" to the rounding of the
+    lifted solve each trial goes through: ~1e-8 of the error (a law that drifts rises by tens
+    of percent within a few trials)."""
     scan_max = np.array([trial["scan_max_abs_e"] for trial in _document(learned[0])["trials"]])
     assert scan_max[1] < 0.2 * scan_max[0]
-    assert np.all(np.diff(scan_max[1:]) <= 1e-9 * scan_max[1])
+    assert np.all(np.diff(scan_max[1:]) <= 1e-6 * scan_max[1])
 
 
 def test_the_plain_law_contracts_the_error_on_the_model_plant(unfiltered):
