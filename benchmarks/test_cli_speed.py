@@ -47,7 +47,15 @@ ROWS = {
     "run_no_rerun_served": ((*CONSOLE, "run", "--no-rerun", "--force", "--out"), 1.2),
     "compare_served": ((*CONSOLE, "compare", "--force", "--out"), 2.0),
 }
-SERVED_ENV: dict[str, str] = {}  # the served rows' environment: the server's runtime folder
+SERVED_ENV: dict[str, str] = {}  # the served rows' runtime folder (the server's), set below
+
+
+def _served_environment() -> dict[str, str]:
+    """The environment of the server and of the served rows: this one without pytest's
+    PYTEST_CURRENT_TEST (it names the current test: a server is used only by commands of the
+    environment it started in), with the server's runtime folder."""
+    kept = {k: v for k, v in os.environ.items() if k != "PYTEST_CURRENT_TEST"}
+    return kept | SERVED_ENV
 
 
 def _command(row: str, out: Path) -> list[str]:
@@ -57,7 +65,7 @@ def _command(row: str, out: Path) -> list[str]:
 
 def _seconds(row: str, out: Path) -> float:
     """Wall time of one subprocess of the row (its output discarded, its exit code checked)."""
-    env = {**os.environ, **SERVED_ENV} if row.endswith("_served") else None
+    env = _served_environment() if row.endswith("_served") else None
     started = time.perf_counter()
     subprocess.run(_command(row, out), check=True, capture_output=True, env=env)
     return time.perf_counter() - started
@@ -65,7 +73,7 @@ def _seconds(row: str, out: Path) -> float:
 
 def _serve(*args: str) -> str:
     done = subprocess.run(
-        [*CONSOLE, "serve", *args], capture_output=True, text=True, env={**os.environ, **SERVED_ENV}
+        [*CONSOLE, "serve", *args], capture_output=True, text=True, env=_served_environment()
     )
     return done.stdout + done.stderr
 

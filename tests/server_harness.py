@@ -6,7 +6,6 @@ from __future__ import annotations
 import contextlib
 import os
 import re
-import select
 import shutil
 import signal
 import subprocess
@@ -16,6 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ltvff.commands.serve import ended
 from ltvff.server_client import ask
 from ltvff.server_files import ServerFiles
 
@@ -100,14 +100,7 @@ class Served:
 
     def wait_gone(self, pid: int, wait_s: float) -> bool:
         """Whether process `pid` has ended within `wait_s`."""
-        try:
-            handle = os.pidfd_open(pid)
-        except ProcessLookupError:
-            return True
-        try:
-            return bool(select.select([handle], [], [], wait_s)[0])
-        finally:
-            os.close(handle)
+        return ended(pid, wait_s)
 
     def close(self) -> None:
         """Stop the server and what it runs (killed if it does not end), remove the folders."""

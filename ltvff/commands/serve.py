@@ -91,12 +91,12 @@ def _stop(files: ServerFiles | None) -> str:
     if answer is None or answer[0] != "stopping":
         return "ltvff: no server runs for this environment"
     pid = answer[1]
-    if _ended(pid, STOP_WAIT_S):
+    if ended(pid, STOP_WAIT_S):
         return f"ltvff: stopped the server (pid {pid})"
     return f"ltvff: the server (pid {pid}) stops once the commands it runs have ended"
 
 
-def _ended(pid: int, wait_s: float) -> bool:
+def ended(pid: int, wait_s: float) -> bool:
     """Whether process `pid` (not a child of this one) ends within `wait_s`."""
     try:
         handle = os.pidfd_open(pid)
