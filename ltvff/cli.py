@@ -109,12 +109,18 @@ def console() -> NoReturn:
 
 
 def leave(code: int) -> NoReturn:
-    """Exit with `code` at once: the exit handlers run and the output is flushed, but the
-    interpreter does not free its modules one by one (0.3-0.4 s after a run, most of it numba's
-    compiled code), which nothing of a finished command needs: its files are written and closed.
-    While another thread runs, the ordinary exit, which waits for it."""
+    """Exit with `code` at once (exit_now); while another thread runs, the ordinary exit,
+    which waits for it."""
     if threading.active_count() > 1:
         sys.exit(code)
+    exit_now(code)
+
+
+def exit_now(code: int) -> NoReturn:
+    """Exit with `code` without the interpreter's teardown: the exit handlers run and the output
+    is flushed, but the modules are not freed one by one (0.3-0.4 s after a run, most of it
+    numba's compiled code), which nothing of a finished command needs: its files are written
+    and closed."""
     atexit._run_exitfuncs()  # what the ordinary exit runs first: workers stopped, logs flushed
     for stream in (sys.stdout, sys.stderr):
         with contextlib.suppress(OSError, ValueError):  # a closed pipe (`ltvff ... | head`)

@@ -4,7 +4,6 @@ Python makes them), runs `ltvff.cli.main` as the console does and leaves with it
 
 from __future__ import annotations
 
-import atexit
 import contextlib
 import ctypes
 import importlib
@@ -145,18 +144,12 @@ def _exit_code(argv: Sequence[str]) -> int:
 
 
 def _leave(code: int) -> NoReturn:
-    """Leave as the console does (ltvff.cli.leave), once the threads an ordinary exit waits
+    """Leave as the console does (ltvff.cli.exit_now), once the threads an ordinary exit waits
     for have ended: a forked process cannot end through sys.exit."""
-    from ltvff.cli import leave
+    from ltvff.cli import exit_now
 
     current = threading.current_thread()
     for thread in threading.enumerate():
         if thread is not current and not thread.daemon:
             thread.join()
-    with contextlib.suppress(SystemExit):  # a daemon thread still runs: leave() would exit
-        leave(code)
-    atexit._run_exitfuncs()
-    for stream in (sys.stdout, sys.stderr):
-        with contextlib.suppress(OSError, ValueError):
-            stream.flush()
-    os._exit(code)
+    exit_now(code)
