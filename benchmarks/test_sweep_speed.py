@@ -32,6 +32,7 @@ from blocks import Spec
 from ltvff.metrics import write_json
 from ltvff.scenario import load_scenario
 from ltvff.sweep import Processes, make_plan, parse_grid
+from ltvff.sweep.job import warm
 from ltvff.sweep.plan import SweepPlan
 from ltvff.sweep.worker import SweepBase, run_one
 
@@ -63,11 +64,9 @@ def fastest(work: Callable[[], Any], rounds: int = ROUNDS) -> float:
 
 
 def warmed(setting: str) -> SweepBase:
-    """A worker base with the system of the plan's structure built (as a sweep's parent does
-    before it forks its workers)."""
+    """A worker base warmed as a sweep's parent warms it before it forks its workers."""
     base = SweepBase(spec_of(setting))
-    first = PLAN.runs[0]
-    base.system_for(first, base.spec_for(first))
+    warm(base, PLAN, PLAN.runs)
     return base
 
 

@@ -174,7 +174,7 @@ def _bound(axis: RandomAxis, value: float) -> float | int:
     return int(value) if axis.integer else value
 
 
-def _warm(base: SweepBase, plan: SweepPlan, runs: Sequence[PlannedRun]) -> None:
+def warm(base: SweepBase, plan: SweepPlan, runs: Sequence[PlannedRun]) -> None:
     """Build here one run of each variant and each combination of what decides its loop (the
     values of structural keys, the shapes of numeric ones: loop_signature), so that every loop
     is compiled once, before the workers start (local workers are forked from this process,
@@ -191,7 +191,12 @@ def _warm(base: SweepBase, plan: SweepPlan, runs: Sequence[PlannedRun]) -> None:
         first.setdefault((run.variant, *loop_signature(values, taken)), run)
     for run in first.values():
         with contextlib.suppress(Exception):  # it fails again in its worker, with its row
-            base.system_for(run, base.spec_for(run))
+            spec = base.spec_for(run)
+            base.system_for(run, spec)
+            # and its numbers set once (System.with_values): what a worker's first run would
+            # find out (the build's warnings of the blocks bound again, the checks' tables)
+            # is found here once, not in every worker (10-30 ms each)
+            base.system_for(run, spec)
 
 
 def run_sweep(
@@ -243,7 +248,7 @@ def run_sweep(
         resumed = len(plan.runs) - len(todo)
         if resumed:
             report(f"{resumed} of {len(plan.runs)} runs already finished in {out}: skipped")
-        _warm(base, plan, todo)
+        warm(base, plan, todo)
         meter = SweepProgress(len(todo), enabled=progress)
         try:
             if todo:

@@ -130,6 +130,30 @@ def test_a_figure_that_fails_leaves_none_of_the_jobs_figures(
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("processes", [0, 2])
+def test_figures_submitted_apart_are_written_together_and_none_before(
+    tmp_path: Path, processes: int
+) -> None:
+    tasks = _tasks(tmp_path)
+    with Drawer(processes) as drawer:
+        drawer.submit(tasks[2:])  # a figure that needs no run, submitted first
+        drawer.submit(tasks[:2])
+        time.sleep(0.5)  # a worker would have drawn some by now
+        assert list(tmp_path.iterdir()) == []  # nothing touched before drawn()
+        assert drawer.drawn() == [tasks[2].path, tasks[0].path, tasks[1].path]
+    with Drawer(processes=0) as drawer:
+        for task in tasks:
+            alone = tmp_path / "alone" / task.path.name
+            assert drawer.draw([FigureTask(task.drawing, task.args, alone)]) == [alone]
+            assert alone.read_bytes() == task.path.read_bytes()
+
+
+def test_figures_submitted_and_not_asked_for_are_not_written(tmp_path: Path) -> None:
+    with Drawer(2) as drawer:
+        drawer.submit(_tasks(tmp_path))
+    assert list(tmp_path.iterdir()) == []
+
+
 class ChunkFile:
     """A logger that writes what it was handed to a JSON file, or fails where told."""
 
