@@ -20,9 +20,10 @@ import contextlib
 import multiprocessing
 import os
 import signal
+from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
-from multiprocessing.connection import Connection
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection, wait
 from multiprocessing.process import BaseProcess
 from pathlib import Path
 from typing import Any
@@ -30,7 +31,7 @@ from typing import Any
 from blocks.files import write_bytes_atomic
 from ltvff import forking
 
-PROCESSES = 2  # drawing side by side, at most; no more than the cores
+PROCESSES = 2  # copies drawing one list of figures side by side, at most; no more than the cores
 
 Answer = tuple[bool, Any]  # (True, the PNG) or (False, the exception raised)
 
@@ -75,12 +76,36 @@ def _shares(drawings: Sequence[FigureTask], processes: int) -> list[list[int]]:
     return shares
 
 
-def _draw_side_by_side(drawings: Sequence[FigureTask], processes: int) -> list[Answer]:
-    """Every drawing's answer, the drawings shared between this process and processes - 1
-    forked from it (each a copy of this warm process)."""
-    shares = _shares(drawings, processes)
-    forked = []
-    for share in shares[1:]:
+@dataclass
+class _Batch:
+    """One list of drawings, drawn by copies of the worker forked for it (each copy's pipe,
+    pid and share), and the answers they have sent so far."""
+
+    size: int
+    copies: dict[Connection, tuple[int, list[int]]] = field(default_factory=dict)
+    answers: dict[int, Answer] = field(default_factory=dict)
+
+    def collect(self, reader: Connection) -> None:
+        """The answers of the copy at `reader` (it has sent them, or ended)."""
+        pid, share = self.copies.pop(reader)
+        try:
+            self.answers.update(zip(share, reader.recv(), strict=True))
+        except EOFError:
+            died = RuntimeError("a figure-drawing process ended unexpectedly")
+            self.answers.update(dict.fromkeys(share, (False, died)))
+        reader.close()
+        os.waitpid(pid, 0)
+        _COPIES.discard(pid)
+
+    def answered(self) -> list[Answer]:
+        return [self.answers[i] for i in range(self.size)]
+
+
+def _start_drawing(drawings: Sequence[FigureTask], processes: int) -> _Batch:
+    """The drawings shared between `processes` copies of this warm process, forked now: this
+    one stays free to take the next drawings, which start at once beside them."""
+    batch = _Batch(len(drawings))
+    for share in _shares(drawings, processes):
         if not share:
             continue
         reader, writer = multiprocessing.Pipe(duplex=False)
@@ -93,17 +118,8 @@ def _draw_side_by_side(drawings: Sequence[FigureTask], processes: int) -> list[A
                 os._exit(0)
         _COPIES.add(pid)
         writer.close()
-        forked.append((pid, reader, share))
-    answers = {i: _draw(drawings[i]) for i in shares[0]}
-    for pid, reader, share in forked:
-        try:
-            answers.update(zip(share, reader.recv(), strict=True))
-        except EOFError:
-            died = RuntimeError("a figure-drawing process ended unexpectedly")
-            answers.update(dict.fromkeys(share, (False, died)))
-        os.waitpid(pid, 0)
-        _COPIES.discard(pid)
-    return [answers[i] for i in range(len(drawings))]
+        batch.copies[reader] = (pid, share)
+    return batch
 
 
 def _stop(*_: object) -> None:
@@ -127,22 +143,30 @@ def _make_ahead_until_asked(connection: Connection) -> None:
 
 
 def _serve(connection: Connection, parent_end: Connection, processes: int) -> None:
-    """The worker: warm up matplotlib and make figures ahead, then answer each list of
-    drawings received until EOF (making figures ahead again between them)."""
+    """The worker: warm up matplotlib and make figures ahead, then draw each list of drawings
+    received (in copies of itself, a list beside those before it) and answer them in turn,
+    until EOF; figures are made ahead while nothing is drawing."""
     parent_end.close()  # so that a parent that dies ends this worker (EOF), not strands it
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     signal.signal(signal.SIGTERM, _stop)
     from ltvff import figures
 
     figures.warm_up()
-    _make_ahead_until_asked(connection)
+    drawing: deque[_Batch] = deque()  # in the order received, answered in that order
     while True:
-        try:
-            drawings = connection.recv()
-        except EOFError:
-            return
-        connection.send(_draw_side_by_side(drawings, processes))
-        _make_ahead_until_asked(connection)  # for the drawings that come next
+        if not drawing:
+            _make_ahead_until_asked(connection)  # for the drawings that come next
+        copies = [reader for batch in drawing for reader in batch.copies]
+        for ready in wait([connection, *copies]):
+            if ready is connection:
+                try:
+                    drawing.append(_start_drawing(connection.recv(), processes))
+                except EOFError:
+                    return
+            else:
+                next(batch for batch in drawing if ready in batch.copies).collect(ready)
+        while drawing and not drawing[0].copies:
+            connection.send(drawing.popleft().answered())
 
 
 class Drawer(forking.ClosedOnExit):
