@@ -60,10 +60,3 @@ def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
     with atomic_write(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
     return Path(path)
-
-
-def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
-    """Write `data` to `path` atomically."""
-    with atomic_write(path) as tmp:
-        tmp.write_bytes(data)
-    return Path(path)

@@ -66,11 +66,6 @@ def make_ahead(panels: Panels) -> Figure:
     return figure
 
 
-def made_ahead(panels: Panels) -> bool:
-    """Whether a figure of the panels is made ahead and not yet taken (under any rcParams)."""
-    return bool(_MADE.get(panels))
-
-
 def new_figure(panels: Panels) -> FigureAxes:
     """A figure of the panels: one made ahead under the same rcParams (which its ticks and
     texts took their style from) when there is one, else a new one."""

@@ -330,11 +330,9 @@ def figure_of(task: FigureTask) -> Figure:
     return drawings[task.drawing](*task.args)
 
 
-def png(task: FigureTask) -> bytes:
-    """A task's figure as PNG (ltvff.drawing writes it to task.path)."""
-    encoded = io.BytesIO()
-    write_png(figure_of(task), encoded)
-    return encoded.getvalue()
+def draw(task: FigureTask, tmp: Path) -> None:
+    """Write a task's figure as PNG to `tmp` (ltvff.drawing moves it to task.path)."""
+    write_png(figure_of(task), tmp)
 
 
 def warm_up() -> None:

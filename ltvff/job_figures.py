@@ -9,11 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from blocks import Block, Results, Spec
-from blocks.flatten import flatten
+from blocks import Results
 from ltvff.bode import bode_response
 from ltvff.drawing import FigureTask
-from ltvff.settings import StudySettings, paper_study, study_settings
+from ltvff.settings import StudySettings, paper_study
 from ltvff.study import ResolvedStudy, StudyPlant, logged
 from plants.compliance import static_compliance
 
@@ -44,10 +43,9 @@ def _setpoint_figure(study: ResolvedStudy, results: Results, out: Path) -> list[
 
 
 def _plant_figures(
-    study: ResolvedStudy, plant: StudyPlant, results: Results, out: Path, bode: bool
+    study: ResolvedStudy, plant: StudyPlant, results: Results, out: Path
 ) -> list[FigureTask]:
-    """The compliance along the POI trajectory (Fig. 6, when r_p is logged) and bode.png
-    (when `bode`)."""
+    """The compliance along the POI trajectory (Fig. 6, when r_p is logged) and bode.png."""
     tasks = []
     if plant.poi in results:
         r_p = results[plant.poi]
@@ -58,37 +56,14 @@ def _plant_figures(
         compliance = static_compliance(beam, r_p)
         arguments = (results.t, r_p, compliance, title)
         tasks.append(FigureTask("compliance_over_trajectory", arguments, out / name))
-    if bode:
-        tasks.append(_bode_figure(plant.block, plant.path, study.Ts, out))
+    bode = bode_response(plant.block, BODE_POSITIONS, study.Ts)
+    tasks.append(FigureTask("bode", (bode, plant.path), out / "bode.png"))
     return tasks
 
 
-def _bode_figure(block: Block, path: str, Ts: float, out: Path) -> FigureTask:
-    return FigureTask("bode", (bode_response(block, BODE_POSITIONS, Ts), path), out / "bode.png")
-
-
-def bode_ahead(spec: Spec, out: Path) -> list[FigureTask]:
-    """bode.png of the study's plant from the spec, before it is built (drawn while the job
-    builds and runs: it needs no run): for a plant its build keeps as declared (its bind is
-    Block.bind), the figure run_figures would make. None when the spec cannot say yet (a
-    mistake its build then reports, or another kind of plant): run_figures makes it then."""
-    try:
-        settings = study_settings(spec)
-        if not settings.declared or settings.plant is None:
-            return []
-        block = flatten(spec.diagram()).blocks.get(settings.plant)
-        if block is None or type(block).bind is not Block.bind:
-            return []
-        return [_bode_figure(block, settings.plant, float(spec.sim()["Ts"]), out)]
-    except Exception:  # whatever it is, the build or run_figures says it
-        return []
-
-
-def run_figures(
-    study: ResolvedStudy, results: Results, out: Path, bode: bool = True
-) -> list[FigureTask]:
-    """error.png, the setpoint and compliance figures and bode.png (unless drawn ahead: `bode`
-    False) of a study's run (paper names and titles only for the paper's study)."""
+def run_figures(study: ResolvedStudy, results: Results, out: Path) -> list[FigureTask]:
+    """error.png, the setpoint and compliance figures and bode.png of a study's run (paper
+    names and titles only for the paper's study)."""
     assert study.scan is not None
     error = logged(results, study.error, "study.error")
     title = f"Tracking error {study.error} of {study.name}"
@@ -96,7 +71,7 @@ def run_figures(
     tasks = [FigureTask("tracking_error", arguments, out / "error.png")]
     tasks += _setpoint_figure(study, results, out)
     if study.plant is not None:
-        tasks += _plant_figures(study, study.plant, results, out, bode)
+        tasks += _plant_figures(study, study.plant, results, out)
     return tasks
 
 

@@ -22,7 +22,7 @@ from blocks.files import write_text_atomic
 from blocks.sampling import spec_samples
 from ltvff.drawing import Drawer
 from ltvff.forked_logger import LoggerProcess
-from ltvff.job_figures import bode_ahead, compare_figures, run_figures, signal_figures
+from ltvff.job_figures import compare_figures, run_figures, signal_figures
 from ltvff.job_recording import recording_factory, warm_up
 from ltvff.metrics import comparison_document, error_metrics, metrics_document, write_json
 from ltvff.outputs import claim_folder, named, write_spec
@@ -147,8 +147,6 @@ def run_job(
         _check_viewer(rerun, spawn, connect)
     aside = rerun and not viewer  # the recording made by a process of its own
     with Drawer() as drawer, LoggerProcess(warm_up if aside else None) as recorder:
-        ahead = bode_ahead(chosen.spec, out)
-        drawer.submit(ahead)  # drawn while the job builds and runs
         checked = check_run(chosen)  # while the drawer and the recorder warm up
         claim_folder(out, chosen.spec, "run", force)
         made: list[Logger] = []
@@ -158,7 +156,7 @@ def run_job(
         results, study = outcome.results, outcome.study
         assert results is not None and study is not None
         if outcome.metrics is not None:
-            drawer.submit(run_figures(study, results, out, bode=not ahead))  # drawn meanwhile
+            drawer.submit(run_figures(study, results, out))  # drawn while the files are written
         elif outcome.error is None:
             drawer.submit(signal_figures(spec.name, results, out))
         recorder.wait()  # a recording that failed stops the job before its other files
@@ -168,8 +166,7 @@ def run_job(
             notes = override_notes(spec.overrides, {chosen.name: chosen})
             document = _metrics(spec.name, outcome, notes, variant)
             outcome.files.append(write_json(out / "metrics.json", document))
-        if outcome.error is None:  # a run stopped early has no figures (the Drawer's exit
-            outcome.files += drawer.drawn()  # removes the one drawn ahead)
+        outcome.files += drawer.drawn()
     if outcome.error is not None:
         raise SimulationError(outcome.error, results=results)
     if viewer:

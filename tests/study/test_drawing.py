@@ -11,7 +11,6 @@ import sys
 import time
 from functools import partial
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
@@ -128,70 +127,6 @@ def test_a_figure_that_fails_leaves_none_of_the_jobs_figures(
     tasks[1] = FigureTask("setpoint", (T, np.zeros((2, 5)), SCAN, "x"), tmp_path / "b.png")
     with Drawer(processes) as drawer, pytest.raises(ValueError):
         drawer.draw(tasks)  # 2 rows of values for 3001 times
-    assert list(tmp_path.iterdir()) == []
-
-
-@pytest.mark.parametrize("processes", [0, 2])
-def test_figures_submitted_apart_are_written_together_and_none_before(
-    tmp_path: Path, processes: int
-) -> None:
-    tasks = _tasks(tmp_path)
-    with Drawer(processes) as drawer:
-        drawer.submit(tasks[2:])  # a figure that needs no run, submitted first
-        drawer.submit(tasks[:2])
-        time.sleep(0.5)  # a worker would have drawn some by now
-        assert list(tmp_path.iterdir()) == []  # nothing touched before drawn()
-        assert drawer.drawn() == [tasks[2].path, tasks[0].path, tasks[1].path]
-    with Drawer(processes=0) as drawer:
-        for task in tasks:
-            alone = tmp_path / "alone" / task.path.name
-            assert drawer.draw([FigureTask(task.drawing, task.args, alone)]) == [alone]
-            assert alone.read_bytes() == task.path.read_bytes()
-
-
-def _waiting_for(flag: str) -> Any:
-    """An empty figure, drawn once `flag` exists (made by a figure submitted after it)."""
-    from matplotlib.figure import Figure
-
-    deadline = time.monotonic() + 20.0
-    while not Path(flag).exists():
-        assert time.monotonic() < deadline, "the figures submitted next were not drawn beside"
-        time.sleep(0.01)
-    return Figure(figsize=(1, 1))
-
-
-def _making(flag: str) -> Any:
-    """An empty figure, `flag` made as it is drawn."""
-    from matplotlib.figure import Figure
-
-    Path(flag).touch()
-    return Figure(figsize=(1, 1))
-
-
-DRAWINGS = {"waiting_for": _waiting_for, "making": _making}  # figures of this module
-
-
-def draw_a_list_beside_the_one_before(folder: Path) -> None:
-    """The figures of a second submit are drawn while those of the first still are (a fresh
-    process, which may fork): the first waits for the second's."""
-    flag = str(folder / "flag")
-    with Drawer(processes=2) as drawer:
-        assert drawer._worker is not None, "a fresh process must fork its drawing workers"
-        drawer.submit([FigureTask("waiting_for", (flag,), folder / "a.png", __name__)])
-        drawer.submit([FigureTask("making", (flag,), folder / "b.png", __name__)])
-        assert [path.name for path in drawer.drawn()] == ["a.png", "b.png"]
-
-
-def test_the_figures_of_a_submit_are_drawn_beside_those_before(tmp_path: Path) -> None:
-    _in_a_fresh_process(
-        "from pathlib import Path; from tests.study.test_drawing import "
-        f"draw_a_list_beside_the_one_before as draw; draw(Path({str(tmp_path)!r}))"
-    )
-
-
-def test_figures_submitted_and_not_asked_for_are_not_written(tmp_path: Path) -> None:
-    with Drawer(2) as drawer:
-        drawer.submit(_tasks(tmp_path))
     assert list(tmp_path.iterdir()) == []
 
 

@@ -6,12 +6,9 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from ltvff import jobs
-from ltvff.drawing import Drawer
-from ltvff.job_figures import bode_ahead, run_figures
 from ltvff.jobs import measure, run_job
 from ltvff.scenario import load_scenario
 from ltvff.settings import study_settings
@@ -154,59 +151,3 @@ def test_the_study_module_keeps_every_name_it_had() -> None:
     missing = [name for name in STUDY_NAMES if not hasattr(ltvff.study, name)]
     assert not missing
     assert set(STUDY_NAMES) <= set(ltvff.study.__all__)
-
-
-def test_the_bode_figure_drawn_ahead_is_the_one_drawn_after_the_run(tmp_path) -> None:
-    """bode.png needs no run: taken from the spec before the build, it is the figure the
-    run's figures would hold (the plant's bind keeps the declared block)."""
-    spec = load_scenario(None, [value for value in SHORT if value != "--set"])
-    (ahead,) = bode_ahead(spec, tmp_path)
-    outcome = measure(spec, study_settings(spec), "python")
-    assert outcome.study is not None and outcome.results is not None
-    (after,) = [
-        t for t in run_figures(outcome.study, outcome.results, tmp_path) if t.drawing == "bode"
-    ]
-    assert (ahead.drawing, ahead.path, ahead.args[1]) == (after.drawing, after.path, after.args[1])
-    for field in ("freqs_hz", "positions", "response"):
-        assert np.array_equal(getattr(ahead.args[0], field), getattr(after.args[0], field))
-    assert (ahead.args[0].nyquist_hz, ahead.args[0].modes) == (10**4 / 2, after.args[0].modes)
-    without = run_figures(outcome.study, outcome.results, tmp_path, bode=False)
-    assert [t.drawing for t in without] == [
-        t.drawing
-        for t in run_figures(outcome.study, outcome.results, tmp_path)
-        if t.drawing != "bode"
-    ]
-
-
-@pytest.mark.parametrize(
-    ("scenario", "overrides"),
-    [
-        ("stage_demo", []),  # no study plant
-        (None, ["blocks.plant.n_modes=0.5"]),  # a plant its build refuses
-        (None, ["study.plant='setpoint'"]),  # not a beam plant: resolve_study says so
-        (None, ["sim.Ts=-1"]),  # a sample time the build refuses
-    ],
-)
-def test_no_bode_figure_is_drawn_ahead_where_the_spec_cannot_say(scenario, overrides) -> None:
-    assert bode_ahead(load_scenario(scenario, overrides), Path("unused")) == []
-
-
-def test_a_run_submits_its_bode_figure_before_the_build(tmp_path, monkeypatch) -> None:
-    batches: list[list[str]] = []
-    built: list[int] = []
-    submit, check = Drawer.submit, jobs.check_run
-
-    def recorded(self, tasks):
-        batches.append([task.drawing for task in tasks])
-        submit(self, tasks)
-
-    def checked(variant):
-        built.append(len(batches))
-        return check(variant)
-
-    monkeypatch.setattr(Drawer, "submit", recorded)
-    monkeypatch.setattr(jobs, "check_run", checked)
-    spec = load_scenario(None, [value for value in SHORT if value != "--set"])
-    outcome = run_job(spec, tmp_path, rerun=False)
-    assert built == [1] and batches[0] == ["bode"] and "bode" not in batches[1]
-    assert [path.name for path in outcome.files].count("bode.png") == 1
