@@ -9,13 +9,15 @@ of the same spec (they are replaced, with a notice); any other folder is refused
 
 from __future__ import annotations
 
+import errno
+import os
 import sys
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from blocks import BuildError, Spec
+from blocks import BuildError, LtvffError, Spec
 from blocks.files import write_text_atomic
 from blocks.spec import PLAIN_NAME
 
@@ -87,13 +89,36 @@ def _held(previous: str | None, command: str) -> str:
     )
 
 
+def checked_folder(path: str | Path) -> Path:
+    """`path` as a folder the command can write into or make, checked without making it: a
+    folder that cannot be made fails before the run, and nothing is touched before the
+    command's own checks pass (claim_folder makes it)."""
+    folder = Path(path)
+    existing = folder
+    while not existing.exists() and existing.parent != existing:
+        existing = existing.parent
+    if not existing.is_dir():
+        _cannot_make(folder, errno.EEXIST if existing == folder else errno.ENOTDIR)
+    if not os.access(existing, os.W_OK | os.X_OK):
+        _cannot_make(folder, errno.EACCES)
+    return folder
+
+
+def _cannot_make(folder: Path, code: int) -> None:
+    raise LtvffError(f"cannot create the output folder {folder}: {os.strerror(code)}", "--out")
+
+
 def claim_folder(
     out: Path, spec: Spec, command: str, force: bool = False, ignored: tuple[str, ...] = ()
 ) -> bool:
-    """Whether `command`'s results of `spec` replace results in `out` (said on stderr); a folder
-    holding anything else is refused unless `force`. `ignored`: tables that do not decide the
-    results (a sweep's plan)."""
+    """Whether `command`'s results of `spec` replace results in `out` (said on stderr), `out`
+    made when it is new; a folder holding anything else is refused unless `force`.
+    `ignored`: tables that do not decide the results (a sweep's plan)."""
     if not out.is_dir() or not any(out.iterdir()):
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            _cannot_make(out, exc.errno or errno.EIO)
         return False
     previous = _previous(out)
     if not force and (previous is None or not _same(previous, spec, command, ignored)):

@@ -410,7 +410,7 @@ def test_spawn_without_a_display_is_refused_before_the_run(base, tmp_path, capsy
     out = tmp_path / "out"
     args = ["run", str(base), "--python", "--spawn", "--out", str(out)]
     one_line_error(capsys, args, "error: --spawn: no display")
-    assert list(out.iterdir()) == []
+    assert not out.exists()  # refused before the folder is made
 
 
 @pytest.mark.parametrize(
@@ -420,7 +420,7 @@ def test_spawn_without_a_display_is_refused_before_the_run(base, tmp_path, capsy
 def test_a_viewer_that_cannot_be_had_is_refused_before_the_run(base, tmp_path, capsys, args, named):
     out = tmp_path / "out"
     one_line_error(capsys, ["run", str(base), "--python", *args, "--out", str(out)], named)
-    assert list(out.iterdir()) == []
+    assert not out.exists()  # refused before the folder is made
 
 
 def test_the_viewer_is_contacted_after_the_files_are_written(base, tmp_path, monkeypatch):

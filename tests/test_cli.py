@@ -88,6 +88,26 @@ def test_an_output_folder_that_cannot_be_made_is_refused_before_running(command,
     assert "Traceback" not in error
 
 
+@pytest.mark.parametrize("command", ["run", "compare", "sweep", "learn", "bode"])
+def test_a_command_refused_before_running_makes_no_output_folder(command, tmp_path, capsys):
+    """A value the checks refuse stops the command before it touches --out (nor its parents)."""
+    extra = {"sweep": ["--grid", "blocks.ff.omega_s=2000,3000"], "bode": ["--loop", "err.y"]}
+    extra = extra.get(command, [])
+    out = tmp_path / "new" / "out"
+    args = [command, *extra, "--set", "blocks.ff.zeta_s=abc", "--out", str(out)]
+    assert main(args) == EXIT_BAD_INPUT
+    assert "blocks.ff.zeta_s" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_existing_file_is_no_output_folder(tmp_path, capsys):
+    taken = tmp_path / "file"
+    taken.write_text("")
+    assert main(["run", "--out", str(taken)]) == EXIT_BAD_INPUT
+    error = capsys.readouterr().err
+    assert error.startswith(f"ltvff: error: --out: cannot create the output folder {taken}: File")
+
+
 def test_check_names_what_it_checked_and_takes_shipped_names(capsys):
     assert main(["check"]) == EXIT_OK
     out = capsys.readouterr().out.splitlines()

@@ -20,7 +20,9 @@ from ltvff.study import scan_interval
 if TYPE_CHECKING:
     from ltvff.loop_bode import Margins
 
-from .common import EXIT_OK, add_python_argument, add_spec_arguments, engine_mode, output_folder
+from ltvff.outputs import checked_folder
+
+from .common import EXIT_OK, add_python_argument, add_spec_arguments, engine_mode
 
 NAME = "bode"
 HELP = "linearize a diagram at some times: Bode plots, a loop's margins"
@@ -66,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     inputs, outputs = _names(args)
     given = [seconds(t, "--at", positive=False) for t in args.at]
     spec = load_scenario(args.spec, args.set)
-    out = output_folder(args.out or Path("out") / f"{spec.name}_bode")
+    out = checked_folder(args.out or Path("out") / f"{spec.name}_bode")
     system = spec.build(mode=engine_mode(args))
     times = given or default_times(spec, system)
     models = [_linearized(system, inputs, outputs, t, args.loop) for t in times]

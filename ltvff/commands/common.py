@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from blocks import LtvffError
 from blocks.memory import LIMIT_ENV
 
 EXIT_OK, EXIT_USAGE, EXIT_BAD_INPUT, EXIT_NUMERICAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
@@ -57,14 +55,3 @@ def add_python_argument(sub: argparse.ArgumentParser) -> None:
 def engine_mode(args: argparse.Namespace) -> str:
     """The engine mode --python asks for."""
     return "python" if args.python else "compiled"
-
-
-def output_folder(path: str | Path) -> Path:
-    """The output folder, created now: a folder that cannot be made fails before the run."""
-    folder = Path(path)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        message = f"cannot create the output folder {folder}: {exc.strerror}"
-        raise LtvffError(message, "--out") from None
-    return folder

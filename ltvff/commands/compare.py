@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ltvff.outputs import checked_folder
 from ltvff.scenario import load_scenario
 
 from .common import (
@@ -13,7 +14,6 @@ from .common import (
     add_python_argument,
     add_spec_arguments,
     engine_mode,
-    output_folder,
 )
 
 NAME = "compare"
@@ -33,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     from ltvff.jobs import compare_job
 
     spec = load_scenario(args.spec, args.set)
-    out = output_folder(args.out or Path("out") / f"{spec.name}_compare")
+    out = checked_folder(args.out or Path("out") / f"{spec.name}_compare")
     compare_job(spec, out, mode=engine_mode(args), force=args.force)
     print(f"wrote {out / 'comparison.json'}, {out / 'comparison.md'} and figures in {out}")
     return EXIT_OK

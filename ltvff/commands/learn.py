@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 from blocks import SimulationError, Spec
 from blocks.sampling import spec_samples
-from ltvff.outputs import claim_folder, write_spec
+from ltvff.outputs import checked_folder, claim_folder, write_spec
 from ltvff.scenario import load_scenario
 from ltvff.settings import study_settings
 from ltvff.study import resolve_study
@@ -28,7 +28,6 @@ from .common import (
     add_python_argument,
     add_spec_arguments,
     engine_mode,
-    output_folder,
 )
 
 NAME = "learn"
@@ -76,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     from ltvff.learning_outputs import LearningRecord, replay_template
 
     spec = learning_spec(args.spec, args.set, args.trials)
-    out = output_folder(args.out or Path("out") / f"{spec.name}_learn")
+    out = checked_folder(args.out or Path("out") / f"{spec.name}_learn")
     with Drawer() as drawer:  # its worker warms up while the diagram is built and lifted
         learner = _learner(spec, engine_mode(args))
         template = replay_template(

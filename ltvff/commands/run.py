@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from blocks import SimulationError
+from ltvff.outputs import checked_folder
 from ltvff.scenario import load_scenario
 
 from .common import (
@@ -15,7 +16,6 @@ from .common import (
     add_python_argument,
     add_spec_arguments,
     engine_mode,
-    output_folder,
 )
 
 NAME = "run"
@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     from ltvff.jobs import run_job, run_variant
 
     spec = load_scenario(args.spec, args.set)
-    out = output_folder(args.out or Path("out") / run_variant(spec, args.variant).spec.name)
+    out = checked_folder(args.out or Path("out") / run_variant(spec, args.variant).spec.name)
     try:
         outcome = run_job(
             spec,

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 from blocks import LtvffError, Spec
 from ltvff.metrics import METRIC_KEYS
+from ltvff.outputs import checked_folder
 from ltvff.scenario import load_scenario
 
 from .common import (
@@ -17,7 +18,6 @@ from .common import (
     add_python_argument,
     add_spec_arguments,
     engine_mode,
-    output_folder,
 )
 
 if TYPE_CHECKING:
@@ -111,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
 
     spec = load_scenario(args.spec, args.set)
     plan = sweep_plan(spec, args)
-    out = output_folder(args.out or Path("out") / f"{spec.name}_sweep")
+    out = checked_folder(args.out or Path("out") / f"{spec.name}_sweep")
     try:
         run_sweep(
             spec,

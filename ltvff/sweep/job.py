@@ -127,8 +127,15 @@ def _check_overrides(
 ) -> None:
     """Every --set value of a block parameter accepted by its block in each variant that takes
     it and whose runs do not all set it (value_problem: its kind, shape and bounds), as
-    `ltvff run` refuses it: a value its block refuses would fail every run."""
+    `ltvff run` refuses it: a value its block refuses would fail every run. A --set of a key
+    that every run sets is refused: the plan's values would replace it in every run."""
     for key, value in overrides:
+        if plan.runs and all(key in run.values for run in plan.runs):
+            raise BuildError(
+                f"every run of the sweep sets it (the plan sweeps it), so --set {key}="
+                f"{value!r} would never be used: drop that --set, or the axis",
+                key,
+            )
         for name, variant in found.items():
             if key in variant.not_applied or key in plan.taken(name):
                 continue

@@ -116,8 +116,8 @@ def test_a_set_value_its_block_refuses_stops_the_sweep_before_any_run(
     tmp_path, capsys, value
 ) -> None:
     """A --set value that its block refuses would fail every run: the sweep refuses it as
-    `ltvff run` does (the same one line, exit 2) before any run, and writes nothing; swept,
-    it is replaced in every run, and nothing is refused."""
+    `ltvff run` does (the same one line, exit 2) before any run, and makes no folder; a
+    --set of a key every run sets would never be used: refused too, whatever its value."""
     assignment = ["--set", f"blocks.ff.zeta_s={value}"]
     run = ["run", *SET, *assignment, "--no-rerun", "--out", str(tmp_path / "run")]
     assert main(run) == EXIT_BAD_INPUT
@@ -126,9 +126,14 @@ def test_a_set_value_its_block_refuses_stops_the_sweep_before_any_run(
     out, grid = tmp_path / "sweep", ["--grid", "blocks.ff.omega_s=1000:2000:3"]
     assert main(["sweep", *SET, *assignment, *grid, "--out", str(out)]) == EXIT_BAD_INPUT
     assert capsys.readouterr().err == refusal
-    assert not out.exists() or not any(out.iterdir())
+    assert not out.exists()
     swept = [*grid, "--grid", "blocks.ff.zeta_s=0.2", "--workers", "0"]
-    assert main(["sweep", *SET, *assignment, *swept, "--out", str(out)]) == EXIT_OK
+    for shadowed in (assignment, ["--set", "blocks.ff.zeta_s=0.3"]):
+        assert main(["sweep", *SET, *shadowed, *swept, "--out", str(out)]) == EXIT_BAD_INPUT
+        error = capsys.readouterr().err
+        assert error.startswith("ltvff: error: blocks.ff.zeta_s: every run of the sweep sets it")
+        assert not out.exists()
+    assert main(["sweep", *SET, *swept, "--out", str(out)]) == EXIT_OK
     assert [row["status"] for row in _rows(out / "runs.csv")] == ["ok"] * 3
 
 
