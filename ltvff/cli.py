@@ -10,6 +10,8 @@ import argparse
 import atexit
 import contextlib
 import os
+import select
+import signal
 import sys
 import threading
 import warnings
@@ -30,11 +32,16 @@ from ltvff.commands.common import (
     EXIT_USAGE,
 )
 
+EXIT_STDOUT_GONE = 128 + signal.SIGPIPE
+"""Standard output's reader gone (`ltvff run | head`): the code of a process SIGPIPE ended, as a
+shell reports it (the command stops quietly, its files written as far as it got)."""
+
 __all__ = [
     "EXIT_BAD_INPUT",
     "EXIT_INTERRUPTED",
     "EXIT_NUMERICAL",
     "EXIT_OK",
+    "EXIT_STDOUT_GONE",
     "EXIT_USAGE",
     "console",
     "main",
@@ -97,10 +104,32 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("ltvff: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError as exc:
+        if not _stdout_gone():
+            print(f"ltvff: error: {exc.strerror or exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        _discard_stdout()  # what is left to print, and the final flush
+        return EXIT_STDOUT_GONE
     except OSError as exc:  # a file that cannot be read or written (disk full, permissions)
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"ltvff: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+
+
+def _stdout_gone() -> bool:
+    """Whether no one reads standard output any more (`ltvff run | head` after head ends)."""
+    try:
+        watch = select.poll()
+        watch.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(events & select.POLLERR for _, events in watch.poll(0))
+    except (OSError, ValueError, AttributeError):  # no such stream, or no poll here
+        return False
+
+
+def _discard_stdout() -> None:
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
 
 
 def console() -> NoReturn:

@@ -53,3 +53,26 @@ def test_the_console_script_gives_mains_exit_code() -> None:
     assert bad.stderr == (
         "ltvff: error: blocks.ff.zeta_s: must be a number or array of numbers, got 'abc'\n"
     )
+
+
+def test_a_command_whose_output_is_no_longer_read_stops_quietly() -> None:
+    """`ltvff blocks | head -0`: standard output's reader is gone before the command prints; it
+    exits as SIGPIPE would end it (141), with nothing on stderr."""
+    command = [sys.executable, "-c", "from ltvff.cli import console; console()", "blocks"]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert process.stdout is not None and process.stderr is not None
+    process.stdout.close()  # long before the imports are done and the list printed
+    assert process.wait(timeout=60) == 141
+    assert process.stderr.read() == b""
+
+
+def test_a_broken_pipe_that_is_not_standard_outputs_is_an_error(monkeypatch, capsys) -> None:
+    from ltvff import cli
+    from ltvff.commands import blocks
+
+    def broken(args: object) -> int:
+        raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr(blocks, "run", broken)
+    assert cli.main(["blocks"]) == cli.EXIT_BAD_INPUT
+    assert capsys.readouterr().err == "ltvff: error: Broken pipe\n"
