@@ -122,10 +122,11 @@ def _stop(*_: object) -> None:
 
 
 def _make_ahead_until_asked(connection: Connection) -> None:
-    """Make the figures of ltvff.figure_panels.AHEAD ahead, one by one, until drawings arrive."""
+    """Make the figures of ltvff.figure_panels.AHEAD that are not made yet ahead, one by one,
+    until drawings arrive."""
     from ltvff import figure_panels
 
-    for panels in figure_panels.AHEAD:
+    for panels in figure_panels.missing_ahead():
         if connection.poll():
             return
         figure_panels.make_ahead(panels)

@@ -66,6 +66,12 @@ def make_ahead(panels: Panels) -> Figure:
     return figure
 
 
+def missing_ahead() -> list[Panels]:
+    """The panels of AHEAD that no figure is made ahead of (or all taken), in AHEAD's order: a
+    process forked from one that made them (the warm server) has them already."""
+    return [panels for panels in AHEAD if not _MADE.get(panels)]
+
+
 def new_figure(panels: Panels) -> FigureAxes:
     """A figure of the panels: one made ahead under the same rcParams (which its ticks and
     texts took their style from) when there is one, else a new one."""

@@ -12,6 +12,7 @@ into the temporary file ltvff.drawing moves into place. Titles say what a figure
 
 from __future__ import annotations
 
+import functools
 import io
 from collections.abc import Callable, Mapping, Sequence
 from importlib import import_module
@@ -335,10 +336,12 @@ def draw(task: FigureTask, tmp: Path) -> None:
     write_png(figure_of(task), tmp)
 
 
+@functools.cache
 def warm_up() -> None:
     """Draw a small figure with what the figures use (constrained layout, log axis, math text,
     legend) once, unsaved: fonts, text layout and the math parser are loaded before the first
-    figure of a job is asked for."""
+    figure of a job is asked for. Once per process: one forked from a warm process (the warm
+    server's commands) is warm."""
     figure = Figure(figsize=(2, 2), layout="constrained")
     ax = figure.subplots()
     ax.semilogy([1.0, 2.0], [1.0, 10.0], label="a")

@@ -1,5 +1,6 @@
 """What the server loads before its first command, once: the modules the commands import when
-they run, every block type, numba's compiler set up, matplotlib's fonts and text layout.
+they run, every block type, numba's compiler set up, matplotlib's fonts and text layout, and
+the empty figures a run's and a comparison's drawings start from (ltvff.figure_panels).
 
 Nothing of ltvff's compile caches is loaded: no diagram is built or compiled here, so each
 command finds its loops and kernels on disk as a fresh process does (blocks.loop_cache), and
@@ -54,9 +55,11 @@ def warm_up() -> list[str]:
         import numba
 
         numba.njit(_next_integer)(1)  # the compiler's one-time set-up, on a function of its own
-        from ltvff import figures
+        from ltvff import figure_panels, figures
 
         figures.warm_up()
+        for panels in figure_panels.missing_ahead():  # each command's drawer forks with them
+            figure_panels.make_ahead(panels)
     if caught:
         first = caught[0]
         raise WarmUpError(f"warming up warned ({first.category.__name__}: {first.message})")

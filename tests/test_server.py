@@ -308,3 +308,18 @@ def test_the_shells_bookkeeping_is_not_compared() -> None:
     environ = {"PWD": "/a", "OLDPWD": "/b", "_": "/bin/x", "SHLVL": "3", "HOME": "/h"}
     assert comparable_environment(environ) == {"HOME": "/h"}
     assert comparable_environment({**environ, "LTVFF_MEMORY_LIMIT": "1G"}) != {"HOME": "/h"}
+
+
+def test_the_warm_up_makes_the_figures_ahead_for_every_command() -> None:
+    """Each command's drawer is forked with the empty figures its drawings start from (made
+    once by the server) and with matplotlib warmed: it makes and warms none again."""
+    probe = (
+        "from ltvff import figure_panels, figures, server_warm\n"
+        "server_warm.warm_up()\n"
+        "print(figure_panels.missing_ahead(), figures.warm_up.cache_info().currsize)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=TIMEOUT_S
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["[]", "1"]

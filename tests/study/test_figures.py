@@ -84,6 +84,40 @@ def test_a_figure_made_ahead_under_other_rc_params_is_not_used() -> None:
     assert figures.tracking_error(*args) is not made  # and it was dropped
 
 
+def test_the_drawer_makes_ahead_only_the_figures_not_made_yet(monkeypatch) -> None:
+    """A drawer forked from a process that made the figures ahead (the warm server) makes
+    none again; one taken by a drawing is made again."""
+    from ltvff import drawing
+
+    monkeypatch.setattr(figure_panels, "_MADE", {})
+    for panels in figure_panels.AHEAD:
+        figure_panels.make_ahead(panels)
+    assert figure_panels.missing_ahead() == []
+    made: list[figure_panels.Panels] = []
+    monkeypatch.setattr(figure_panels, "make_ahead", made.append)
+
+    class Silent:
+        def poll(self) -> bool:
+            return False
+
+    drawing._make_ahead_until_asked(Silent())  # type: ignore[arg-type]
+    assert made == []
+    figure_panels.new_figure(figure_panels.BODE)  # taken by a drawing
+    drawing._make_ahead_until_asked(Silent())  # type: ignore[arg-type]
+    assert made == [figure_panels.BODE]
+
+
+def test_warming_up_is_done_once_in_a_process_and_its_forks(monkeypatch) -> None:
+    drawn: list[object] = []
+    figures.warm_up()
+    monkeypatch.setattr(figures, "write_png", lambda figure, target: drawn.append(figure))
+    figures.warm_up()
+    assert drawn == []
+    figures.warm_up.cache_clear()
+    figures.warm_up()
+    assert len(drawn) == 1
+
+
 def _sweep_line() -> Figure | None:
     """A sweep's figure of one grid axis (ltvff.sweep draws it with ltvff.figures.draw)."""
     plan = SweepPlan(grid=(GridAxis("blocks.ff.omega_s", (1800.0, 2600.0)),))
