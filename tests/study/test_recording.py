@@ -7,6 +7,7 @@ import shutil
 import signal
 import socket
 import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -488,3 +489,53 @@ def test_spawn_starts_a_viewer_and_streams_to_it(system: System, proxy, monkeypa
     system.run(samples=2000, loggers=[RerunRecording(spawn=True, spawn_port=port, signals=["g.y"])])
     assert spawned == [{"port": port, "connect": False}]
     assert received_rows(saved, "/signals/g/y", 2000) == 2000
+
+
+RECORDED_AS_THE_RECORDER_DOES = """
+import sys, warnings
+warnings.simplefilter("error")  # rerun warns when a conversion fails
+from ltvff.job_recording import recording_factory, warm_up
+warm_up()  # as the recording's process warms up: pandas refused
+from ltvff.scenario import load_scenario
+from ltvff.settings import study_settings
+from ltvff.study import resolve_study
+spec = load_scenario()
+system = spec.build()
+recording = recording_factory(sys.argv[1], resolve_study(study_settings(spec), system))()
+system.run(t_end=spec.sim()["t_end"], loggers=[recording], progress=False)
+print("pandas" in sys.modules)
+"""
+
+
+def test_the_recording_process_makes_the_same_recording_without_pandas(paper, tmp_path) -> None:
+    """The recording's process refuses pandas (pyarrow would import it, 0.3 s, to ask whether
+    each name rerun converts is a pandas object): its recording is the one made here."""
+    path = tmp_path / "recording.rrd"
+    done = subprocess.run(
+        [sys.executable, "-c", RECORDED_AS_THE_RECORDER_DOES, str(path)],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "RUST_LOG": "off"},
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["False"]
+    _, recorded, blueprint = paper
+    again, blueprint_again = read_rrd(path), read_rrd(path, blueprint=True)
+    assert again.times.keys() == recorded.times.keys()
+    for entity, times in recorded.times.items():
+        np.testing.assert_array_equal(again.times[entity], times)
+        assert again.rows[entity].keys() == recorded.rows[entity].keys()
+        for component, rows in recorded.rows[entity].items():
+            assert again.rows[entity][component] == rows, (entity, component)
+
+    def timeless(static: dict[str, dict[str, object]]) -> dict[str, dict[str, object]]:
+        """The static values but when the recording was made."""
+        return {
+            entity: {k: v for k, v in values.items() if k != "RecordingInfo:start_time"}
+            for entity, values in static.items()
+        }
+
+    assert timeless(again.static) == timeless(recorded.static)
+    assert view_names(blueprint_again) == view_names(blueprint)
+    assert view_contents(blueprint_again) == view_contents(blueprint)
