@@ -31,7 +31,17 @@ WARMED_MODULES = (
     "ltvff.loop_bode",
 )
 """What the commands import when they run, less rerun (its runtime starts threads, which a
-process that forks may not have: blocks.forks), pyarrow, dask and python-control."""
+process that forks may not have: blocks.forks), pyarrow and pandas (_import_arrow), dask and
+python-control."""
+
+ARROW_ALLOCATOR_ENV = "JE_ARROW_MALLOC_CONF"
+"""pyarrow's jemalloc reads its settings here when pyarrow is imported."""
+
+NO_BACKGROUND_THREAD = "background_thread:false"
+"""Those settings without jemalloc's background thread (started at the import otherwise)."""
+
+FOREIGN_THREAD_NAMES = ("jemalloc_bg_thd",)
+"""Threads of libraries that a process which forks may not have (blocks.forks)."""
 
 
 class WarmUpError(Exception):
@@ -50,6 +60,7 @@ def warm_up() -> list[str]:
         warnings.simplefilter("once")  # as the commands' imports run (ltvff.cli.main)
         for name in WARMED_MODULES:
             importlib.import_module(name)
+        _import_arrow()
         with contextlib.suppress(LtvffError):  # a type that fails to load fails in the command
             block_types()
         import numba
@@ -63,9 +74,39 @@ def warm_up() -> list[str]:
     if caught:
         first = caught[0]
         raise WarmUpError(f"warming up warned ({first.category.__name__}: {first.message})")
-    if not no_foreign_threads():
+    if not no_foreign_threads() or _thread_names() & set(FOREIGN_THREAD_NAMES):
         raise WarmUpError("warming up started a thread, and a process with one may not fork")
     return _matplotlib_files()
+
+
+def _import_arrow() -> None:
+    """pyarrow and pandas, for a sweep's tables and the recording (pyarrow imports pandas, 0.3 to
+    0.7 s, at its first conversion of any data), imported with jemalloc told to start no
+    background thread: the setting is read at the import, and the environment is left as it was
+    (the commands get their client's). Not when the user has set ARROW_ALLOCATOR_ENV: the
+    commands import them as a fresh process does."""
+    if ARROW_ALLOCATOR_ENV in os.environ:
+        return
+    os.environ[ARROW_ALLOCATOR_ENV] = NO_BACKGROUND_THREAD
+    try:
+        import pandas  # noqa: F401
+        import pyarrow
+        import pyarrow.parquet
+
+        pyarrow.array([0.0])  # pyarrow's look for pandas, done
+    except ImportError:
+        pass  # an optional dependency missing: the commands do without it as they would
+    finally:
+        del os.environ[ARROW_ALLOCATOR_ENV]
+
+
+def _thread_names() -> set[str]:
+    """The names of this process's threads (Linux), as the kernel knows them."""
+    names = set()
+    for task in os.listdir("/proc/self/task"):
+        with contextlib.suppress(OSError), open(f"/proc/self/task/{task}/comm") as comm:
+            names.add(comm.read().strip())
+    return names
 
 
 def _matplotlib_files() -> list[str]:
