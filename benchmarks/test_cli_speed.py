@@ -15,22 +15,20 @@ issue 12's targets are in seconds on the 2-core machine of the README.
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+from benchmarks.served import CONSOLE, served_count, served_environment, warm_server
 from ltvff.metrics import write_json
 
 RESULTS = "benchmarks/results/cli_speed.json"
 ROUNDS = 5
 LTVFF = (sys.executable, "-m", "ltvff.cli")
-CONSOLE = (str(Path(sys.executable).parent / "ltvff"),)  # the console script: uses a server
 ONE_PROCESS = (  # ltvff with its figures and recording made in its own process, for reference
     sys.executable,
     "-c",
@@ -47,15 +45,6 @@ ROWS = {
     "run_no_rerun_served": ((*CONSOLE, "run", "--no-rerun", "--force", "--out"), 1.2),
     "compare_served": ((*CONSOLE, "compare", "--force", "--out"), 2.0),
 }
-SERVED_ENV: dict[str, str] = {}  # the served rows' runtime folder (the server's), set below
-
-
-def _served_environment() -> dict[str, str]:
-    """The environment of the server and of the served rows: this one without pytest's
-    PYTEST_CURRENT_TEST (it names the current test: a server is used only by commands of the
-    environment it started in), with the server's runtime folder."""
-    kept = {k: v for k, v in os.environ.items() if k != "PYTEST_CURRENT_TEST"}
-    return kept | SERVED_ENV
 
 
 def _command(row: str, out: Path) -> list[str]:
@@ -65,37 +54,18 @@ def _command(row: str, out: Path) -> list[str]:
 
 def _seconds(row: str, out: Path) -> float:
     """Wall time of one subprocess of the row (its output discarded, its exit code checked)."""
-    env = _served_environment() if row.endswith("_served") else None
+    env = served_environment() if row.endswith("_served") else None
     started = time.perf_counter()
     subprocess.run(_command(row, out), check=True, capture_output=True, env=env)
     return time.perf_counter() - started
 
 
-def _serve(*args: str) -> str:
-    done = subprocess.run(
-        [*CONSOLE, "serve", *args], capture_output=True, text=True, env=_served_environment()
-    )
-    return done.stdout + done.stderr
-
-
-def _served_count() -> int:
-    status = _serve("--status")
-    assert "commands served" in status and "not used here" not in status, status
-    return int(status.split(" commands served")[0].rsplit(" ", 1)[-1])
-
-
 @pytest.fixture(scope="module")
 def out() -> Any:
-    with tempfile.TemporaryDirectory(prefix="ltvff-cli-bench-") as folder:
-        SERVED_ENV["XDG_RUNTIME_DIR"] = str(Path(folder) / "runtime")
-        (Path(folder) / "runtime").mkdir(mode=0o700)
-        assert "serving at" in _serve("--idle-timeout", "900")
-        try:
-            for row in ROWS:  # the loops compiled and cached, the folders claimed: a warm start
-                _seconds(row, Path(folder))
-            yield Path(folder)
-        finally:
-            _serve("--stop")
+    with warm_server("ltvff-cli-bench-") as folder:
+        for row in ROWS:  # the loops compiled and cached, the folders claimed: a warm start
+            _seconds(row, folder)
+        yield folder
 
 
 @pytest.mark.parametrize("row", list(ROWS))
@@ -112,7 +82,7 @@ def test_report_cli_speed(
     for _ in range(ROUNDS):
         for row in ROWS:
             times[row].append(_seconds(row, out))
-    served = _served_count()
+    served = served_count()
     assert served >= 3 * (ROUNDS + 1), f"the served rows ran in their own processes ({served})"
     floor = min(times["floor"])
     numbers: dict[str, Any] = {"rounds": ROUNDS, "floor_s": floor}

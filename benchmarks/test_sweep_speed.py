@@ -6,8 +6,9 @@ Per run: the build (a rebuild, spec.build, against the worker's System.with_valu
 Python overhead (a run in the worker less its build and its loop) and the loop (run_s).
 Throughput on every core, against the loop alone on every core (cores / loop s per run), with
 the part of the pool's wall time that no run took (pool_outside_runs_ms) and the parent's CPU
-time in it (pool_parent_cpu_ms). The sweep end to end, `ltvff sweep` as a subprocess, against
-`python -c "import numpy"`, with the part of it that is not the runs' (a sweep of one run).
+time in it (pool_parent_cpu_ms). The sweep end to end, `ltvff sweep` as a subprocess without a
+server and through a warm one (`ltvff serve`), against `python -c "import numpy"`, with the part
+of it that is not the runs' (a sweep of one run).
 Targets (issue 12): >= 400 runs/s default, >= 1000 runs/s with one substep, <= 1.5 s end to
 end.
 """
@@ -28,6 +29,7 @@ from typing import Any
 
 import pytest
 
+from benchmarks.served import CONSOLE, served_count, served_environment, warm_server
 from blocks import Spec
 from ltvff.metrics import write_json
 from ltvff.scenario import load_scenario
@@ -46,7 +48,6 @@ TARGET_RUNS_PER_S = {"default": 400.0, "one_substep": 1000.0}
 TARGET_END_TO_END_S = 1.5
 PLAN: SweepPlan = make_plan([parse_grid(axis) for axis in GRID])
 CORES = os.cpu_count() or 1
-LTVFF = Path(sys.executable).parent / "ltvff"  # the command as installed
 
 
 def spec_of(setting: str) -> Spec:
@@ -94,16 +95,19 @@ def pool_pass(base: SweepBase) -> tuple[float, float, float]:
     return min(passes)
 
 
-def cli_sweep(setting: str, axes: list[str] = GRID) -> None:
-    """`ltvff sweep` over `axes` (the plan's) into a fresh folder, as a user types it."""
+def cli_sweep(setting: str, axes: list[str] = GRID, served: bool = False) -> None:
+    """`ltvff sweep` over `axes` (the plan's) into a fresh folder, as a user types it; `served`:
+    through the warm server (`ltvff serve`) that the `server` fixture runs, else without one."""
     out = Path(tempfile.mkdtemp(prefix="ltvff-sweep-bench-"))
     sets = [arg for assignment in SETTINGS[setting] for arg in ("--set", assignment)]
     grid = [arg for axis in axes for arg in ("--grid", axis)]
+    env = served_environment() if served else {**os.environ, "LTVFF_SERVER": "0"}
     try:
         subprocess.run(
-            [str(LTVFF), "sweep", *grid, *sets, "--out", str(out)],
+            [*CONSOLE, "sweep", *grid, *sets, "--out", str(out)],
             check=True,
             capture_output=True,
+            env=env,
         )
     finally:
         shutil.rmtree(out, ignore_errors=True)
@@ -111,6 +115,13 @@ def cli_sweep(setting: str, axes: list[str] = GRID) -> None:
 
 def python_floor() -> None:
     subprocess.run([sys.executable, "-c", "import numpy"], check=True)
+
+
+@pytest.fixture(scope="module")
+def server() -> Any:
+    """A warm server for the served end-to-end rows."""
+    with warm_server("ltvff-sweep-bench-server-") as folder:
+        yield folder
 
 
 @pytest.fixture(scope="module")
@@ -144,6 +155,12 @@ def test_cli_sweep_end_to_end(benchmark: Any, setting: str) -> None:
     benchmark.pedantic(lambda: cli_sweep(setting), rounds=ROUNDS)
 
 
+@pytest.mark.parametrize("setting", SETTINGS)
+def test_cli_sweep_end_to_end_served(benchmark: Any, server: Path, setting: str) -> None:
+    benchmark.group = "ltvff sweep, 200 paper runs, through ltvff serve"
+    benchmark.pedantic(lambda: cli_sweep(setting, served=True), rounds=ROUNDS)
+
+
 def per_run(base: SweepBase, setting: str) -> dict[str, float]:
     """Seconds per run of each part in the fastest of POOL_ROUNDS passes over the plan in this
     process (medians over its runs: the parts of one pass add up), and the sweep's throughput
@@ -174,11 +191,11 @@ def per_run(base: SweepBase, setting: str) -> dict[str, float]:
     }
 
 
-def end_to_end(setting: str, floor_s: float) -> dict[str, float]:
+def end_to_end(setting: str, floor_s: float, served: bool = False) -> dict[str, float]:
     """The sweep's wall time, and what of it a sweep of one run takes (the command's start,
-    checks, build, tables and figure): the rest is the runs'."""
-    wall_s = fastest(lambda: cli_sweep(setting))
-    one_run_s = fastest(lambda: cli_sweep(setting, ONE_RUN))
+    checks, build, tables and figure): the rest is the runs'; `served`: through the server."""
+    wall_s = fastest(lambda: cli_sweep(setting, served=served))
+    one_run_s = fastest(lambda: cli_sweep(setting, ONE_RUN, served))
     return {
         "wall_s": wall_s,
         "one_run_wall_s": one_run_s,
@@ -192,6 +209,7 @@ def end_to_end(setting: str, floor_s: float) -> dict[str, float]:
 def test_report_sweep_speed(
     request: pytest.FixtureRequest,
     bases: dict[str, SweepBase],
+    server: Path,
     capsys: pytest.CaptureFixture[str],
 ) -> None:
     """Every number above (fastest of repeated passes), into results/."""
@@ -206,6 +224,8 @@ def test_report_sweep_speed(
     for setting in SETTINGS:
         numbers[setting] = per_run(bases[setting], setting)
         numbers[setting]["end_to_end"] = end_to_end(setting, floor_s)
+        numbers[setting]["end_to_end_served"] = end_to_end(setting, floor_s, served=True)
+    assert served_count() >= 4 * ROUNDS, "the served rows ran in their own processes"
     write_json(request.config.rootpath / RESULTS, numbers)
     with capsys.disabled():
         print("\nsweep speed:", json.dumps(numbers, indent=1))
