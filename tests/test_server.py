@@ -310,20 +310,28 @@ def test_the_shells_bookkeeping_is_not_compared() -> None:
     assert comparable_environment({**environ, "LTVFF_MEMORY_LIMIT": "1G"}) != {"HOME": "/h"}
 
 
+def _warm_up_in_a_fresh_process(code: str, **env: str) -> subprocess.CompletedProcess[str]:
+    """`code` run by a fresh Python, in this environment less JE_ARROW_MALLOC_CONF, plus `env`."""
+    environment = {k: v for k, v in os.environ.items() if k != "JE_ARROW_MALLOC_CONF"} | env
+    return subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT_S,
+        env=environment,
+    )
+
+
 def test_the_warm_up_makes_the_figures_ahead_for_every_command() -> None:
     """Each command's drawer is forked with the empty figures its drawings start from (made
     once by the server) and with matplotlib warmed: it makes and warms none again."""
-    probe = (
+    done = _warm_up_in_a_fresh_process(
         "import os, sys\n"
         "from ltvff import figure_panels, figures, server_warm\n"
         "server_warm.warm_up()\n"
         "print(figure_panels.missing_ahead(), figures.warm_up.cache_info().currsize)\n"
         "print('pandas' in sys.modules, 'pyarrow.parquet' in sys.modules)\n"
         "print(sorted(server_warm._thread_names()), os.environ.get('JE_ARROW_MALLOC_CONF'))\n"
-    )
-    env = {k: v for k, v in os.environ.items() if k != "JE_ARROW_MALLOC_CONF"}
-    done = subprocess.run(
-        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=TIMEOUT_S, env=env
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["[]", "1", "True", "True", "['python']", "None"]
@@ -333,23 +341,16 @@ def test_pyarrow_and_pandas_are_loaded_without_a_thread_that_forks_badly() -> No
     """pyarrow's jemalloc starts a background thread when loaded, which a server that forks may
     not have: loaded with it off (the environment as it was), or, where the user sets jemalloc's
     settings, not loaded; a warm-up that leaves such a thread is refused."""
-    check = (
+    done = _warm_up_in_a_fresh_process(
         "from ltvff import server_warm; import sys\n"
-        "server_warm.warm_up(); print('pandas' in sys.modules)\n"
-    )
-    own = {**os.environ, "JE_ARROW_MALLOC_CONF": "narenas:2"}
-    done = subprocess.run(
-        [sys.executable, "-c", check], capture_output=True, text=True, timeout=TIMEOUT_S, env=own
+        "server_warm.warm_up(); print('pandas' in sys.modules)\n",
+        JE_ARROW_MALLOC_CONF="narenas:2",
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["False"]
-    threaded = (
+    done = _warm_up_in_a_fresh_process(
         "import pyarrow; pyarrow.array([0.0])\n"
         "from ltvff import server_warm\n"
         "try:\n    server_warm.warm_up()\nexcept server_warm.WarmUpError as exc:\n    print(exc)\n"
-    )
-    env = {k: v for k, v in os.environ.items() if k != "JE_ARROW_MALLOC_CONF"}
-    done = subprocess.run(
-        [sys.executable, "-c", threaded], capture_output=True, text=True, timeout=TIMEOUT_S, env=env
     )
     assert "started a thread" in done.stdout, done.stderr
