@@ -132,16 +132,17 @@ def _make_ahead_until_asked(connection: Connection) -> None:
         figure_panels.make_ahead(panels)
 
 
-def _serve(connection: Connection, parent_end: Connection, processes: int) -> None:
-    """The worker: warm up matplotlib and make figures ahead, then answer each list of
-    drawings received until EOF."""
+def _serve(connection: Connection, parent_end: Connection, processes: int, ahead: bool) -> None:
+    """The worker: warm up matplotlib and make figures ahead (when `ahead`), then answer each
+    list of drawings received until EOF."""
     parent_end.close()  # so that a parent that dies ends this worker (EOF), not strands it
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     signal.signal(signal.SIGTERM, _stop)
     from ltvff import figures
 
     figures.warm_up()
-    _make_ahead_until_asked(connection)
+    if ahead:
+        _make_ahead_until_asked(connection)
     while True:
         try:
             drawings = connection.recv()
@@ -152,16 +153,18 @@ def _serve(connection: Connection, parent_end: Connection, processes: int) -> No
 
 class Drawer(forking.ClosedOnExit):
     """Draws figure tasks in `processes` processes side by side (default PROCESSES, at most one
-    per core; 0: in this process), of a worker started now. A context manager: leaving it
-    stops the worker."""
+    per core; 0: in this process), of a worker started now, which makes the figures of
+    figure_panels.AHEAD while it waits when `ahead` (a run's and a comparison's; a job whose
+    figures are none of them, such as a sweep's, would only take a core from its runs). A
+    context manager: leaving it stops the worker."""
 
-    def __init__(self, processes: int | None = None) -> None:
+    def __init__(self, processes: int | None = None, ahead: bool = True) -> None:
         wanted = PROCESSES if processes is None else processes
         count = min(wanted, os.cpu_count() or 1) if forking.fork_safe() else 0
         self._worker: BaseProcess | None = None
         self._drawings: list[Drawing] = []
         if count > 0:
-            self._worker, self._connection = forking.start(_serve, count, daemon=True)
+            self._worker, self._connection = forking.start(_serve, count, ahead, daemon=True)
 
     def submit(self, tasks: Sequence[FigureTask]) -> None:
         """Start drawing the tasks (in this process: when drawn() is called); one submit()

@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
 
     spec = learning_spec(args.spec, args.set, args.trials)
     out = checked_folder(args.out or Path("out") / f"{spec.name}_learn")
-    with Drawer() as drawer:  # its worker warms up while the diagram is built and lifted
+    with Drawer(ahead=False) as drawer:  # its worker warms up while the diagram is lifted
         learner = _learner(spec, engine_mode(args))
         template = replay_template(
             spec, learner.settings.feedforward, learner.force_signal, learner.replayed

@@ -222,7 +222,7 @@ def run_sweep(
     which starts it afresh); spec.toml is the spec with this plan as its [sweep].
     save_results: each run's results.npz in out/results/KEY.npz (a remote Dask cluster must
     see the same folder). Its figure is drawn by a Drawer's worker, warmed up during the runs."""
-    with Drawer() as drawer:  # its worker warms up during the runs
+    with Drawer(ahead=False) as drawer:  # its worker warms up during the runs
         started = time.perf_counter()
         saved = Path(out).resolve() / RESULTS_FOLDER if save_results else None
         base = SweepBase(spec, mode, saved)

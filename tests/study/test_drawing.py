@@ -53,6 +53,42 @@ def draw_here_and_in_workers(folder: Path) -> None:
         assert (here / name).read_bytes() == (there / name).read_bytes(), name
 
 
+def count_made_ahead(folder: Path) -> None:
+    """Print how many figures the worker of Drawer(ahead=True), then of Drawer(ahead=False),
+    makes ahead before its first drawing (a fresh process, which may fork)."""
+    from ltvff import figure_panels
+
+    log = folder / "made"
+
+    def made(panels: object) -> None:  # the worker's copy of this one: it writes the log
+        with open(log, "a") as file:
+            file.write("made\n")
+
+    figure_panels.make_ahead = made  # type: ignore[assignment]
+    for ahead in (True, False):
+        log.write_text("")
+        with Drawer(processes=1, ahead=ahead) as drawer:
+            assert drawer._worker is not None, "a fresh process must fork its drawing worker"
+            deadline = time.monotonic() + 30.0
+            while ahead and len(log.read_text().split()) < len(figure_panels.AHEAD):
+                assert time.monotonic() < deadline, "the worker made no figure ahead"
+                time.sleep(0.05)
+            drawer.draw(_tasks(folder)[:1])
+        print(len(log.read_text().split()))
+
+
+def test_a_drawer_for_figures_of_no_panels_makes_none_ahead(tmp_path: Path) -> None:
+    """A sweep's figure is none of figure_panels.AHEAD: its drawer makes none ahead, which
+    would only take a core from the runs."""
+    done = _in_a_fresh_process(
+        "from pathlib import Path; from tests.study.test_drawing import count_made_ahead; "
+        f"count_made_ahead(Path({str(tmp_path)!r}))"
+    )
+    from ltvff.figure_panels import AHEAD
+
+    assert done.split() == [str(len(AHEAD)), "0"]
+
+
 def _in_a_fresh_process(code: str, env: dict[str, str] | None = None) -> str:
     """What `code` prints, run by a fresh Python in the project (this test process may have
     started threads, rerun's among them, that keep it from forking)."""
