@@ -85,6 +85,8 @@ def test_a_run_through_the_server_is_that_of_a_fresh_process(server, tmp_path) -
                 assert np.array_equal(a[name], b[name], equal_nan=True), name
     figures = sorted(p.name for p in (served / "out").glob("*.png"))
     assert figures == sorted(p.name for p in (alone / "out").glob("*.png")) and figures
+    for name in figures:  # drawn from the server's figures made ahead: the same pixels, bytes
+        assert (served / "out" / name).read_bytes() == (alone / "out" / name).read_bytes(), name
 
 
 def test_an_error_and_a_listing_are_those_of_a_fresh_process(server, tmp_path) -> None:
