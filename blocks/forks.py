@@ -10,6 +10,7 @@ threading layer) does its work itself. LTVFF_FORK_WORKERS=0 refuses every fork.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import threading
@@ -20,6 +21,21 @@ FORK_ENV = "LTVFF_FORK_WORKERS"
 THREADED_MODULES = ("rerun_bindings",)
 """Extensions that start threads of their own when loaded (rerun: a Rust runtime and its
 allocator's background thread): a process that has loaded one is not forked."""
+
+
+LIBRARY_THREADS = ("jemalloc_bg_thd",)
+"""Threads that libraries start on their own, by the name the kernel shows (pyarrow's jemalloc
+allocator at its import, unless told otherwise): no_foreign_threads does not look for them."""
+
+
+def library_threads() -> set[str]:
+    """The threads of LIBRARY_THREADS running in this process now (Linux; none elsewhere)."""
+    names = set()
+    with contextlib.suppress(OSError):
+        for task in os.listdir("/proc/self/task"):
+            with contextlib.suppress(OSError), open(f"/proc/self/task/{task}/comm") as comm:
+                names.add(comm.read().strip())
+    return names & set(LIBRARY_THREADS)
 
 
 def forks_allowed() -> bool:

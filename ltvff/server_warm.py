@@ -16,7 +16,7 @@ import os
 import warnings
 
 from blocks import LtvffError, block_types
-from blocks.forks import no_foreign_threads
+from blocks.forks import library_threads, no_foreign_threads
 
 WARMED_MODULES = (
     "numba",
@@ -39,9 +39,6 @@ ARROW_ALLOCATOR_ENV = "JE_ARROW_MALLOC_CONF"
 
 NO_BACKGROUND_THREAD = "background_thread:false"
 """Those settings without jemalloc's background thread (started at the import otherwise)."""
-
-FOREIGN_THREAD_NAMES = ("jemalloc_bg_thd",)
-"""Threads of libraries that a process which forks may not have (blocks.forks)."""
 
 
 class WarmUpError(Exception):
@@ -74,7 +71,7 @@ def warm_up() -> list[str]:
     if caught:
         first = caught[0]
         raise WarmUpError(f"warming up warned ({first.category.__name__}: {first.message})")
-    if not no_foreign_threads() or _thread_names() & set(FOREIGN_THREAD_NAMES):
+    if not no_foreign_threads() or library_threads():
         raise WarmUpError("warming up started a thread, and a process with one may not fork")
     return _matplotlib_files()
 
@@ -98,15 +95,6 @@ def _import_arrow() -> None:
         pass  # an optional dependency missing: the commands do without it as they would
     finally:
         del os.environ[ARROW_ALLOCATOR_ENV]
-
-
-def _thread_names() -> set[str]:
-    """The names of this process's threads (Linux), as the kernel knows them."""
-    names = set()
-    for task in os.listdir("/proc/self/task"):
-        with contextlib.suppress(OSError), open(f"/proc/self/task/{task}/comm") as comm:
-            names.add(comm.read().strip())
-    return names
 
 
 def _matplotlib_files() -> list[str]:

@@ -333,7 +333,9 @@ def test_the_warm_up_makes_the_figures_ahead_for_every_command() -> None:
         "server_warm.warm_up()\n"
         "print(figure_panels.missing_ahead(), figures.warm_up.cache_info().currsize)\n"
         "print('pandas' in sys.modules, 'pyarrow.parquet' in sys.modules)\n"
-        "print(sorted(server_warm._thread_names()), os.environ.get('JE_ARROW_MALLOC_CONF'))\n"
+        "names = {open(f'/proc/self/task/{t}/comm').read().strip()"
+        " for t in os.listdir('/proc/self/task')}\n"
+        "print(sorted(names), os.environ.get('JE_ARROW_MALLOC_CONF'))\n"
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["[]", "1", "True", "True", "['python']", "None"]
