@@ -7,6 +7,7 @@ import os
 import shutil
 import socket
 import sys
+import threading
 import uuid
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -29,6 +30,7 @@ if TYPE_CHECKING:
 
 FLUSH_TIMEOUT_S = 60.0  # a sink that cannot take the data (a full disk, no viewer) fails, not hangs
 CONNECT_TIMEOUT_S = 5.0
+CLOSE_TIMEOUT_S = 10.0  # for rerun to close a sink whose flush failed, which it may never do
 FULL_DISK_BYTES = 2**20  # free space below which a failed file sink is a full disk
 
 
@@ -66,6 +68,20 @@ def warm_up() -> None:
     stream.memory_recording()
     stream.send_blueprint(rrb.Blueprint(rrb.TimeSeriesView()))
     rr.disconnect(recording=stream)
+
+
+def _disconnect(stream: rr.RecordingStream, failed: bool) -> None:
+    """Close the stream's sinks. After a failed flush rerun may wait for the failed sink
+    without end: then the stream is closed by a thread given CLOSE_TIMEOUT_S, and one it has
+    not closed by then is left behind, with rerun's exit flush, which would wait for it too."""
+    if not failed:
+        rr.disconnect(recording=stream)
+        return
+    closing = threading.Thread(target=rr.disconnect, kwargs={"recording": stream}, daemon=True)
+    closing.start()
+    closing.join(CLOSE_TIMEOUT_S)
+    if closing.is_alive():
+        rr.unregister_shutdown()
 
 
 def _check_listening(url: str, key: str) -> None:
@@ -267,13 +283,14 @@ class RerunRecording:
         stream, self._stream = self._stream, None
         if stream is None:
             return None
+        failure: Exception | None = None
         try:
             stream.flush(timeout_sec=FLUSH_TIMEOUT_S)
         except RuntimeError as exc:
-            return self._failure(str(exc))
+            failure = self._failure(str(exc))
         finally:
-            rr.disconnect(recording=stream)
-        return None
+            _disconnect(stream, failed=failure is not None)
+        return failure
 
     def _failure(self, reason: str) -> Exception:
         """What a failed flush means: the viewer unreachable (rerun's gRPC client says so), or
@@ -306,6 +323,7 @@ class RerunRecording:
         if spawn:
             check_display()
         stream = rr.RecordingStream(self.application_id, recording_id=self._recording_id)
+        failed = False
         try:
             if spawn:
                 stream.spawn(port=spawn_port, connect=False)
@@ -314,6 +332,7 @@ class RerunRecording:
             rr.send_chunks(RrdReader(self.path).stream(), recording=stream)
             stream.flush(timeout_sec=FLUSH_TIMEOUT_S)
         except RuntimeError as exc:
+            failed = True
             raise LtvffError(f"no rerun viewer took the recording at {url} ({exc})", key) from None
         finally:
-            rr.disconnect(recording=stream)
+            _disconnect(stream, failed)

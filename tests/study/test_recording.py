@@ -8,6 +8,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -274,6 +275,39 @@ def test_a_simulator_records_every_advance_until_closed(system: System, tmp_path
     np.testing.assert_allclose(results["g.y"][:3000], -2.0 * source[:3000], atol=1e-12)
     np.testing.assert_allclose(results["g.y"][3000:], -4.0 * source[3000:], atol=1e-12)
     simulator.close()  # closing again does nothing
+
+
+def test_a_failed_flush_whose_sink_rerun_never_closes_does_not_hold_the_run(
+    system: System, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """rerun may wait without end for a sink whose flush failed (seen once with a full disk):
+    the recording says what failed within CLOSE_TIMEOUT_S, leaves no file, and takes the stream
+    out of rerun's exit flush, which would wait for it too."""
+    from ltvff.recording import logger as recording_logger
+
+    released, unregistered, raised = threading.Event(), [], []
+
+    def failed_flush(self: rr.RecordingStream, *, timeout_sec: float) -> None:
+        raise RuntimeError("Failed to write: Input/output error")
+
+    monkeypatch.setattr(rr.RecordingStream, "flush", failed_flush)
+    monkeypatch.setattr(rr, "disconnect", lambda recording=None: released.wait())
+    monkeypatch.setattr(rr, "unregister_shutdown", lambda: unregistered.append(True))
+    monkeypatch.setattr(recording_logger, "CLOSE_TIMEOUT_S", 0.2)
+
+    def record() -> None:
+        with pytest.raises(OSError) as error:
+            system.run(samples=100, loggers=[RerunRecording(tmp_path / "r.rrd")])
+        raised.append(error.value)
+
+    running = threading.Thread(target=record, daemon=True)
+    running.start()
+    running.join(60.0)
+    released.set()
+    assert not running.is_alive(), "the recording waited for the sink rerun did not close"
+    assert "rerun could not write the recording (Failed to write" in str(raised[0])
+    assert unregistered == [True]
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_a_failed_session_publishes_its_recording(tmp_path: Path) -> None:
