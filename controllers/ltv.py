@@ -26,6 +26,7 @@ from controllers.setpoint import bisected_row, phase_acceleration_in, phase_row
 
 FloatArray = NDArray[np.float64]
 Signals = tuple[float, float, float, float]  # y_d'', C, C', C'' at one time
+Resonance = tuple[float, float, float]  # m, omega_s, zeta_s of an inverse's model
 
 COMPLIANCE_INVERSE = 0  # eq. 6: exact inverse of 1/(m p^2) + C(t), state [u, u']
 RESONANT = 1  # eq. 7-15, corrected k1, state [v, v']
@@ -141,6 +142,24 @@ def inverse_gains(
         return compliance_inverse_gains.py_func(C, Cd, Cdd, m)
     printed = law == RESONANT_PRINTED_K1
     k1, k2, _ = resonant_gains.py_func(C, Cd, Cdd, m, omega_s, zeta_s, printed)
+    return k1, k2
+
+
+@kernel_helper
+def gains_at_state(
+    law: int, state: tuple[float, float, float], coefficients: FloatArray, resonance: Resonance
+) -> tuple[float, float]:
+    """k1, k2 of the law's inverse at one POI state (r_p, r_p', r_p''), C(r) of ascending
+    `coefficients` as the kernels evaluate it, resonance (m, omega_s, zeta_s): for the
+    build-time searches' refinements, which evaluate single times, where array calls cost
+    more than the arithmetic."""
+    r, rd, rdd = state
+    m, omega_s, zeta_s = resonance
+    C, C_r, C_rr = eval_compliance(coefficients, r)
+    Cd, Cdd = chain_rule(C_r, C_rr, rd, rdd)
+    if law == COMPLIANCE_INVERSE:
+        return compliance_inverse_gains(C, Cd, Cdd, m)
+    k1, k2, _ = resonant_gains(C, Cd, Cdd, m, omega_s, zeta_s, law == RESONANT_PRINTED_K1)
     return k1, k2
 
 

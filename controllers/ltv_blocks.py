@@ -36,6 +36,7 @@ from controllers.ltv import (
     RESONANT_PRINTED_K1,
     InverseLaw,
     LTVInverse,
+    gains_at_state,
     inline,
     inverse_gains,
     ltv_functions,
@@ -188,18 +189,22 @@ class LTVInverseFeedforward(TimeVaryingFeedforward):
         """Where along the run the inverse's ODE needs the most RK4 steps per sample, how many."""
         grid, mass = self.check_grid(drivers), self.model_mass()
         law, (omega_s, zeta_s) = self.law(), self.resonance()
+        evaluator, poi_params = grid.poi.evaluator()
+        coefficients = np.array(grid.model.power_coefficients)
 
-        def gains(
-            rates: tuple[FloatArray, FloatArray, FloatArray],
-        ) -> tuple[FloatArray, FloatArray]:
-            """k1, k2 of the ODE's A(t) from C(r_p(t)) and its derivatives."""
-            return inverse_gains(law, *rates, mass, omega_s, zeta_s)
+        def gains_at(t: float | FloatArray) -> tuple[float, float] | tuple[FloatArray, FloatArray]:
+            """k1, k2 of the ODE's A(t) from C(r_p(t)) and its derivatives: at one time as the
+            kernels evaluate them, else from the grid's model and POI arrays."""
+            if np.ndim(t) == 0:
+                state = evaluator(float(t), poi_params)
+                return gains_at_state(law, state, coefficients, (mass, omega_s, zeta_s))
+            return inverse_gains(law, *grid.rates_at(t), mass, omega_s, zeta_s)
 
         return stiffest_point(
-            lambda t: gains(grid.rates_at(t)),
+            gains_at,
             self.rate * drivers.Ts,
             grid.times,
-            gains(grid.rates),
+            inverse_gains(law, *grid.rates, mass, omega_s, zeta_s),
         )
 
     def choose_substeps(self, stiffness: Stiffness, dt: float) -> int:

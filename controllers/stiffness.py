@@ -13,12 +13,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from functools import cache, lru_cache
+from functools import cache
 from typing import Any, NamedTuple
 
 import numpy as np
+from numba.extending import register_jitable
 from numpy.typing import ArrayLike, NDArray
 
+from blocks.loop_cache import kernel_helper
 from controllers.search import checked_times, refined_near
 
 FloatArray = NDArray[np.float64]
@@ -35,6 +37,7 @@ _BISECTIONS = 44  # halvings of that bracket: to 6e-14
 _REACH_ANGLES = 4097  # tabulated reach over angles [pi/2, pi]: interpolated to 2e-7
 
 
+@register_jitable
 def rk4_amplification(z: Any) -> Any:
     """R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24: the factor one classical RK4 step of
     y' = lambda y applies, z = h lambda (a complex, or _Complexes)."""
@@ -70,14 +73,17 @@ class _Complexes:
         )
 
 
+@register_jitable
 def _within(z: Any) -> Any:
     """|R(z)| <= 1 (RK4 stable at z)."""
     R = rk4_amplification(z)
     return R.real * R.real + R.imag * R.imag <= 1.0
 
 
+@kernel_helper
 def _reach_along(unit: complex) -> float:
-    """How far RK4's stability region reaches along the ray of a unit direction: bisection."""
+    """How far RK4's stability region reaches along the ray of a unit direction: bisection,
+    compiled (Python's complex arithmetic, operation for operation)."""
     low, high = _RK4_REACH
     for _ in range(_BISECTIONS):
         middle = (low + high) / 2.0
@@ -196,87 +202,92 @@ def stiffest_point(
     return Stiffness(t_worst, complex(lam[worst]), float(needed[worst]))
 
 
+_ROUNDING = 1e-9  # relative slack of the bound of _scan for its rounding: far above it
+_SPACINGS = 2  # table spacings added on each side of a range of directions, for rounding
+
+
 def _most_steps_at(k1: float, k2: float, Ts: float) -> float:
     """rk4_steps_needed(inverse_eigenvalues(k1, k2), Ts, tabulated_stability_radius).max() at
-    one time, to the bit (nan when either eigenvalue's is): the same operations on scalars, for
-    the refinement, which evaluates single times, where array calls cost more than arithmetic."""
-    half = float(k1) / 2.0
-    root = complex(np.sqrt(half * half + float(k2) + 0j))
-    plus = _steps_tabulated(half + root, Ts)
-    if root.real == 0.0:  # conjugate eigenvalues (or a double one): the same steps
-        return plus
-    minus = _steps_tabulated(half - root, Ts)
-    return plus if plus >= minus or plus != plus else minus
+    one time (nan when either eigenvalue's is): for the refinement, which evaluates single
+    times, where array calls cost more than the arithmetic."""
+    k1, k2 = float(k1), float(k2)
+    if not (math.isfinite(k1) and math.isfinite(k2)):
+        return math.nan
+    return float(_steps_at(k1, k2, Ts, *_reach_table()))
 
 
-def _steps_tabulated(eigenvalue: complex, Ts: float) -> float:
-    """rk4_steps_needed of one eigenvalue with the tabulated radius, in scalar arithmetic (the
-    sign of a zero real part, where Python's min and np.minimum differ, changes no step)."""
-    kept = min(eigenvalue.real, 0.0) + 1j * eigenvalue.imag
-    size = float(np.abs(kept))
-    direction = kept if size > 0.0 else -1.0 + 0j
-    reach = _tabulated_reach(abs(float(np.arctan2(direction.imag, direction.real))))
-    return RK4_MARGIN * Ts * size / reach
+@kernel_helper
+def _steps_at(k1: float, k2: float, Ts: float, angles: FloatArray, reach: FloatArray) -> float:
+    """The RK4 steps per Ts that the eigenvalues of A = [[0, 1], [k2, k1]] need with the
+    tabulated radius: rk4_steps_needed's arithmetic on finite gains, operation for operation."""
+    real, imag = _kept_eigenvalue(k1, k2)
+    size = math.hypot(real, imag)
+    direction = abs(math.atan2(imag, real)) if size > 0.0 else math.pi  # 0: the direction -1
+    return RK4_MARGIN * Ts * size / np.interp(direction, angles, reach)
 
 
-@lru_cache(maxsize=4)
-def _tabulated_reach(angle: float) -> float:
-    """tabulated_stability_radius of a direction at `angle` from the positive real axis (kept
-    for the next call: a conjugate eigenvalue, or a real one, asks for the same angle)."""
-    return float(np.interp(angle, *_reach_table()))
+@kernel_helper
+def _kept_eigenvalue(k1: float, k2: float) -> tuple[float, float]:
+    """(Re, Im >= 0) of the eigenvalue of A = [[0, 1], [k2, k1]] that needs the most steps, its
+    positive real part dropped: the one of larger size (conjugates: either). The square root
+    of half^2 + k2 >= 0 is real, of a negative one imaginary, as complex square roots are."""
+    half = k1 / 2.0
+    discriminant = half * half + k2
+    if discriminant >= 0.0:
+        return min(half - math.sqrt(discriminant), 0.0), 0.0
+    return min(half, 0.0), math.sqrt(-discriminant)
+
+
+@kernel_helper
+def _scan(
+    k1: FloatArray, k2: FloatArray, Ts: float, angles: FloatArray, reach: FloatArray
+) -> tuple[int, float]:
+    """(i, -steps) of the grid sample whose gains need the most RK4 steps (tabulated radius),
+    the first of equals; (-1, nan) when a gain is not finite.
+
+    A sample's steps are RK4_MARGIN Ts size / reach, the reach in its direction between the
+    least and the largest reach over the directions of the grid's samples: a sample whose size
+    over the least is below the largest size over the largest is not the worst. Only the
+    others' directions are looked up (an arctangent and the table each)."""
+    squared = np.empty(k1.size)  # sizes squared
+    steepest, flattest = math.inf, -math.inf  # cotangents of the directions, pi/2 + atan(cot)
+    for i in range(k1.size):
+        if not (math.isfinite(k1[i]) and math.isfinite(k2[i])):
+            return -1, math.nan
+        real, imag = _kept_eigenvalue(k1[i], k2[i])
+        squared[i] = real * real + imag * imag
+        cot = -real / imag if imag > 0.0 else math.inf  # inf: on the real axis (pi), or at rest
+        steepest, flattest = min(steepest, cot), max(flattest, cot)
+    ratio = _reach_ratio(steepest, flattest, angles, reach) * (1.0 - _ROUNDING)
+    bound = squared.max() * ratio * ratio
+    worst, most = 0, -1.0
+    for i in range(k1.size):
+        if squared[i] >= bound:
+            steps = _steps_at(k1[i], k2[i], Ts, angles, reach)
+            if steps > most:
+                worst, most = i, steps
+    return worst, -most
+
+
+@kernel_helper
+def _reach_ratio(steepest: float, flattest: float, angles: FloatArray, reach: FloatArray) -> float:
+    """The least over the largest tabulated reach over the directions pi/2 + atan(cot) of the
+    cotangents from the steepest to the flattest, the table widened by _SPACINGS on each side
+    for rounding."""
+    low = np.searchsorted(angles, math.pi / 2.0 + math.atan(steepest)) - _SPACINGS
+    high = np.searchsorted(angles, math.pi / 2.0 + math.atan(flattest)) + 1 + _SPACINGS
+    spanned = reach[max(low, 0) : min(high, reach.size)]
+    return spanned.min() / spanned.max()
 
 
 def _worst_sample(k1: FloatArray, k2: FloatArray, Ts: float) -> tuple[int, float]:
     """(i, -steps) at the sample of the grid whose gains need the most RK4 steps (tabulated
-    radius), the first of equals, as a scan of every sample finds it: the same arithmetic, on
-    the samples that _may_be_worst leaves."""
-    scanned = _may_be_worst(k1, k2)
-    lam = inverse_eigenvalues(k1[scanned], k2[scanned])
-    minus_steps = -rk4_steps_needed(lam, Ts, tabulated_stability_radius).max(axis=0)
-    j = int(np.argmin(minus_steps))
-    return int(scanned[j]), float(minus_steps[j])
-
-
-_ROUNDING = 1e-9  # relative slack of the estimates below for their rounding: far above it
-_SPACINGS = 2  # table spacings added on each side of a range of directions, for rounding
-
-
-def _may_be_worst(k1: FloatArray, k2: FloatArray) -> NDArray[np.intp]:
-    """The samples, in order, whose steps may be the most: all but those that need fewer than
-    another one for certain (all when a gain is not finite or a size overflows).
-
-    A sample's steps are RK4_MARGIN Ts size / reach: size = |lambda| of its larger eigenvalue
-    with the positive real part dropped, reach the tabulated radius in its direction, which
-    lies between the least and the largest reach over the directions of the grid's samples. A
-    sample whose size over the least reach is below the largest size over the largest reach is
-    not the worst; of the others, whose reach is looked up, the worst is within rounding of the
-    largest estimate.
-    """
-    half = k1 / 2.0
-    discriminant = half * half + k2
-    root = np.sqrt(np.abs(discriminant))
-    complex_ = discriminant < 0.0  # lambda = half +- i root, else half +- root (the lesser)
-    kept = np.minimum(np.where(complex_, half, half - root), 0.0)
-    squared = kept * kept - np.where(complex_, discriminant, 0.0)  # size^2
-    largest = squared.max()
-    if not np.isfinite(largest):
-        return np.arange(squared.size)
-    # the direction pi/2 + atan(-Re / Im): pi (cot = inf) on the real axis and at rest
-    cot = np.divide(-kept, root, out=np.full(squared.shape, np.inf), where=complex_)
-    reach_range = _reach_range(float(cot.min()), float(cot.max()))
-    candidates = np.flatnonzero(squared >= largest * (reach_range * (1.0 - _ROUNDING)) ** 2)
-    kept, size = kept[candidates], np.sqrt(squared[candidates])
-    imag = np.where(complex_[candidates], root[candidates], 0.0)
-    direction = np.where(size > 0.0, np.abs(np.arctan2(imag, kept)), np.pi)
-    estimate = size / np.interp(direction, *_reach_table())
-    return candidates[estimate >= estimate.max() * (1.0 - _ROUNDING)]
-
-
-def _reach_range(steepest: float, flattest: float) -> float:
-    """The least over the largest tabulated reach over the directions pi/2 + atan(cot) of the
-    cotangents from the steepest to the flattest."""
-    angles, reach = _reach_table()
-    low = np.searchsorted(angles, np.pi / 2.0 + np.arctan(steepest)) - _SPACINGS
-    high = np.searchsorted(angles, np.pi / 2.0 + np.arctan(flattest)) + 1 + _SPACINGS
-    spanned = reach[max(int(low), 0) : int(high)]
-    return float(spanned.min() / spanned.max())
+    radius), the first of equals, as a scan of every sample finds it (a nan first): compiled
+    on finite gains, by the definition otherwise."""
+    i, minus_steps = _scan(np.asarray(k1, float), np.asarray(k2, float), Ts, *_reach_table())
+    if i < 0:
+        needed = rk4_steps_needed(inverse_eigenvalues(k1, k2), Ts, tabulated_stability_radius)
+        minus = -needed.max(axis=0)
+        i = int(np.argmin(minus))
+        minus_steps = minus[i]
+    return int(i), float(minus_steps)

@@ -24,6 +24,7 @@ from controllers.ltv import (
     RESONANT,
     RESONANT_PRINTED_K1,
     compliance_inverse_rhs,
+    gains_at_state,
     inverse_gains,
     resonant_rhs,
 )
@@ -209,6 +210,17 @@ def test_eigenvalue_formula_is_that_of_the_integrated_ode(law: int) -> None:
         formula = inverse_eigenvalues(*inverse_gains(law, C, Cd, Cdd, M, OMEGA_S, ZETA_S))
         scale = np.abs(expected).max()
         np.testing.assert_allclose(np.sort_complex(formula), expected, rtol=0, atol=1e-9 * scale)
+
+
+@pytest.mark.parametrize("law", [COMPLIANCE_INVERSE, RESONANT, RESONANT_PRINTED_K1])
+def test_the_gains_at_one_poi_state_are_those_of_eq22_along_the_poi(law: int) -> None:
+    """The refinements' scalar gains (C(r) by the kernels' Horner scheme, the chain rule) at
+    the POI's state equal the gains of the closed-form C(r) of eq. 22 along r_p(t)."""
+    for t in (0.0123, 0.05, 0.0795, np.pi / W):
+        state = R0 * (1.0 - np.cos(W * t)), R0 * W * np.sin(W * t), R0 * W * W * np.cos(W * t)
+        mine = gains_at_state(law, state, EQ22.coef, (M, OMEGA_S, ZETA_S))
+        expected = inverse_gains(law, *compliance_in_time(np.array(t)), M, OMEGA_S, ZETA_S)
+        np.testing.assert_allclose(mine, np.array(expected, dtype=float), rtol=1e-11)
 
 
 def test_stability_radius_is_rk4s() -> None:
