@@ -16,6 +16,10 @@ from .errors import BuildError
 LIMIT_ENV = "LTVFF_MEMORY_LIMIT"
 MEMINFO = "/proc/meminfo"
 FLOAT_BYTES = 8
+UNCHECKED_BYTES = 2**20
+"""Sizes up to this are not compared with the available memory, only with $LTVFF_MEMORY_LIMIT
+when set: any process that runs has that much, and reading what is available (/proc/meminfo)
+costs more than a small run does (a sweep asks at every run)."""
 _UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40, "P": 2**50}
 _SIZE = re.compile(r"^\s*(\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)\s*([KMGTP]?)(?:i?B)?\s*$", re.IGNORECASE)
 
@@ -66,7 +70,10 @@ def format_bytes(n: float) -> str:
 
 
 def require(nbytes: float, key: str, what: str, rooted: bool = False) -> None:
-    """Refuse (SizeError naming `key`) when `what` would need more than the memory limit."""
+    """Refuse (SizeError naming `key`) when `what` would need more than the memory limit
+    (a size up to UNCHECKED_BYTES, only more than $LTVFF_MEMORY_LIMIT)."""
+    if nbytes <= UNCHECKED_BYTES and not os.environ.get(LIMIT_ENV):
+        return
     limit = memory_limit()
     if nbytes > limit:
         raise SizeError(

@@ -4,8 +4,16 @@ from __future__ import annotations
 
 import pytest
 
-from blocks import BuildError, Diagram
-from blocks.memory import LIMIT_ENV, SizeError, format_bytes, memory_limit, parse_size, require
+from blocks import BuildError, Diagram, memory
+from blocks.memory import (
+    LIMIT_ENV,
+    UNCHECKED_BYTES,
+    SizeError,
+    format_bytes,
+    memory_limit,
+    parse_size,
+    require,
+)
 from ltvff.cli import EXIT_BAD_INPUT, main
 from ltvff.study import packaged_scenario
 
@@ -42,6 +50,19 @@ def test_the_limit_is_the_variable_or_what_the_machine_has(monkeypatch) -> None:
     with pytest.raises(SizeError, match=r"^k: a thing would need 3\.5 MiB, and 3 MiB is avail"):
         require(3.5 * 2**20, "k", "a thing")
     assert format_bytes(7.1 * 2**50) == "7.1 PiB"
+
+
+def test_a_small_size_is_checked_against_the_variable_only(monkeypatch) -> None:
+    """Up to UNCHECKED_BYTES the available memory is not read, beyond it it is; the variable
+    limits every size."""
+    monkeypatch.delenv(LIMIT_ENV, raising=False)
+    monkeypatch.setattr(memory, "available_bytes", lambda: UNCHECKED_BYTES // 2)
+    require(UNCHECKED_BYTES, "k", "a small thing")
+    with pytest.raises(SizeError, match=r"^k: a larger thing would need 1 MiB"):
+        require(UNCHECKED_BYTES + 1, "k", "a larger thing")
+    monkeypatch.setenv(LIMIT_ENV, "1K")
+    with pytest.raises(SizeError, match=r"^k: a small thing would need 2 KiB, and 1 KiB"):
+        require(2048, "k", "a small thing")
 
 
 def test_a_run_beyond_memory_is_refused_naming_t_end(capsys) -> None:
