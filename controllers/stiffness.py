@@ -245,10 +245,10 @@ def _scan(
     """(i, -steps) of the grid sample whose gains need the most RK4 steps (tabulated radius),
     the first of equals; (-1, nan) when a gain is not finite.
 
-    A sample's steps are RK4_MARGIN Ts size / reach, the reach in its direction between the
-    least and the largest reach over the directions of the grid's samples: a sample whose size
-    over the least is below the largest size over the largest is not the worst. Only the
-    others' directions are looked up (an arctangent and the table each)."""
+    A sample's steps are RK4_MARGIN Ts size / reach, its reach at least the least over the
+    directions of the grid's samples: a sample whose size is below that least reach times the
+    steps of the largest size, over RK4_MARGIN Ts, needs fewer than those for certain (beyond
+    rounding). Only the others' directions are looked up (an arctangent and the table each)."""
     squared = np.empty(k1.size)  # sizes squared
     steepest, flattest = math.inf, -math.inf  # cotangents of the directions, pi/2 + atan(cot)
     for i in range(k1.size):
@@ -258,11 +258,13 @@ def _scan(
         squared[i] = real * real + imag * imag
         cot = -real / imag if imag > 0.0 else math.inf  # inf: on the real axis (pi), or at rest
         steepest, flattest = min(steepest, cot), max(flattest, cot)
-    ratio = _reach_ratio(steepest, flattest, angles, reach) * (1.0 - _ROUNDING)
-    bound = squared.max() * ratio * ratio
+    largest = np.argmax(squared)
+    least_reach = _least_reach(steepest, flattest, angles, reach)
+    needed = _steps_at(k1[largest], k2[largest], Ts, angles, reach) * least_reach
+    size = needed / (RK4_MARGIN * Ts) * (1.0 - _ROUNDING)  # the least that may need as many
     worst, most = 0, -1.0
     for i in range(k1.size):
-        if squared[i] >= bound:
+        if squared[i] >= size * size:
             steps = _steps_at(k1[i], k2[i], Ts, angles, reach)
             if steps > most:
                 worst, most = i, steps
@@ -270,14 +272,12 @@ def _scan(
 
 
 @kernel_helper
-def _reach_ratio(steepest: float, flattest: float, angles: FloatArray, reach: FloatArray) -> float:
-    """The least over the largest tabulated reach over the directions pi/2 + atan(cot) of the
-    cotangents from the steepest to the flattest, the table widened by _SPACINGS on each side
-    for rounding."""
+def _least_reach(steepest: float, flattest: float, angles: FloatArray, reach: FloatArray) -> float:
+    """The least tabulated reach over the directions pi/2 + atan(cot) of the cotangents from
+    the steepest to the flattest, the table widened by _SPACINGS on each side for rounding."""
     low = np.searchsorted(angles, math.pi / 2.0 + math.atan(steepest)) - _SPACINGS
     high = np.searchsorted(angles, math.pi / 2.0 + math.atan(flattest)) + 1 + _SPACINGS
-    spanned = reach[max(low, 0) : min(high, reach.size)]
-    return spanned.min() / spanned.max()
+    return reach[max(low, 0) : min(high, reach.size)].min()
 
 
 def _worst_sample(k1: FloatArray, k2: FloatArray, Ts: float) -> tuple[int, float]:
