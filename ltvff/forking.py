@@ -10,13 +10,16 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import warnings
 from collections.abc import Callable
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
-from typing import Any, Self
+from typing import Any, Self, TypeVar
 
 from blocks.forks import forks_allowed, no_foreign_threads
+
+T = TypeVar("T")
 
 FORKS = forks_allowed()
 """Forked workers allowed: on Linux, unless LTVFF_FORK_WORKERS=0 (blocks.forks)."""
@@ -49,6 +52,40 @@ def fork() -> int:
     """os.fork(): 0 in the child, the child's pid in the parent."""
     pid: int = _quietly(os.fork)
     return pid
+
+
+def call_forked(function: Callable[..., T], *args: Any, set_up: Callable[[], None]) -> T:
+    """function(*args) in a process forked for it when fork_safe (`set_up()` first there: the
+    process ends with the call), else here: its result, or the exception it raised. The
+    forked process ignores Ctrl-C, and this one waits for it: what it was asked to do is done
+    whole or not at all."""
+    if not fork_safe():
+        return function(*args)
+    reader, writer = multiprocessing.Pipe(duplex=False)
+    pid = fork()
+    if pid == 0:
+        try:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            reader.close()
+            try:
+                set_up()
+                answer = True, function(*args)
+            except BaseException as exc:
+                answer = False, exc
+            writer.send(answer)
+        finally:
+            os._exit(0)
+    writer.close()
+    try:
+        ok, value = reader.recv()
+    except EOFError:
+        ok, value = False, RuntimeError("a forked process ended before it answered")
+    finally:
+        reader.close()
+        os.waitpid(pid, 0)
+    if not ok:
+        raise value
+    return value
 
 
 class ClosedOnExit:

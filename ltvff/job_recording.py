@@ -9,13 +9,12 @@ imports no rerun.
 
 from __future__ import annotations
 
-import importlib.abc
-import sys
 from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ltvff.study import ResolvedStudy
+from ltvff.without_pandas import refuse_pandas
 
 if TYPE_CHECKING:
     from ltvff.recording import RerunRecording
@@ -57,25 +56,12 @@ def recording_factory(path: Path, study: ResolvedStudy) -> partial[RerunRecordin
     return partial(rerun_recording, path, dict(study.titles), _beam(study))
 
 
-class _Refusing(importlib.abc.MetaPathFinder):
-    """An import finder that refuses the modules of one package (ImportError, as when it is
-    not installed)."""
-
-    def __init__(self, package: str) -> None:
-        self.package = package
-
-    def find_spec(self, name: str, path: object = None, target: object = None) -> None:
-        if name.partition(".")[0] == self.package:
-            raise ImportError(f"{name} is not imported by the recording's process", name=name)
-
-
 def warm_up() -> None:
     """Import rerun and use it once, where the recording will be made (ltvff.recording): in the
     recording's own process (ltvff.forked_logger), which has no use for pandas. pyarrow imports
     pandas at its first conversion of Python data (0.3-0.4 s) only to ask whether that data is
     pandas', and rerun converts every name so; pandas refused there, pyarrow takes it as absent."""
-    if "pandas" not in sys.modules:
-        sys.meta_path.insert(0, _Refusing("pandas"))
+    refuse_pandas()
     from ltvff.recording import warm_up as warm_up_rerun
 
     warm_up_rerun()

@@ -18,6 +18,8 @@ from typing import Any
 
 from blocks import BuildError
 from blocks.files import atomic_write, write_text_atomic
+from ltvff import forking
+from ltvff.without_pandas import refuse_pandas
 
 MANIFEST, JOURNAL, CSV, PARQUET = "sweep.json", "runs.jsonl", "runs.csv", "runs.parquet"
 FINISHED = ("ok", "failed", "diverged")  # a lost run is run again on restart
@@ -140,20 +142,10 @@ class SweepStore:
         return write_text_atomic(self.out / CSV, text.getvalue())
 
     def _write_parquet(self, rows: list[dict[str, Any]]) -> Path:
-        """runs.parquet; ImportError without pyarrow."""
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
-        arrays = {}
-        for column in self.columns:
-            cells = [_plain(row.get(column)) for row in rows]
-            try:
-                arrays[column] = pa.array(cells)
-            except (pa.ArrowInvalid, pa.ArrowTypeError):  # mixed kinds: keep them as text
-                arrays[column] = pa.array([None if c is None else str(c) for c in cells])
-        with atomic_write(self.out / PARQUET, suffix=".parquet") as tmp:
-            pq.write_table(pa.table(arrays), tmp)
-        return self.out / PARQUET
+        """runs.parquet, written by a process forked for it that refuses pandas, which pyarrow
+        imports (0.3 s) only to ask whether the data is pandas'; ImportError without pyarrow."""
+        path = self.out / PARQUET
+        return forking.call_forked(_parquet_file, path, self.columns, rows, set_up=refuse_pandas)
 
     def files(self) -> list[Path]:
         """The sweep's files that exist, in the order they are described."""
@@ -166,6 +158,24 @@ class SweepStore:
             self.write_tables()
             self._journal.close()
             self._journal = None
+
+
+def _parquet_file(path: Path, columns: Sequence[str], rows: list[dict[str, Any]]) -> Path:
+    """`path`, a Parquet file of the rows' columns, replaced atomically; a column of mixed
+    kinds is kept as text."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    arrays = {}
+    for column in columns:
+        cells = [_plain(row.get(column)) for row in rows]
+        try:
+            arrays[column] = pa.array(cells)
+        except (pa.ArrowInvalid, pa.ArrowTypeError):  # mixed kinds: keep them as text
+            arrays[column] = pa.array([None if c is None else str(c) for c in cells])
+    with atomic_write(path, suffix=".parquet") as tmp:
+        pq.write_table(pa.table(arrays), tmp)
+    return path
 
 
 def _csv_cell(value: Any) -> Any:

@@ -143,6 +143,34 @@ def test_a_process_forks_only_without_threads_but_its_blas_pools() -> None:
     assert _in_a_fresh_process(fresh, {"LTVFF_FORK_WORKERS": ""}).split() == ["True"]
 
 
+CALL_FORKED = """
+import os, threading
+from ltvff import forking
+marks = []
+def mark():
+    marks.append(os.getpid())
+def fails():
+    raise OSError(28, "No space left on device", "f.parquet")
+print(forking.call_forked(os.getpid, set_up=mark) != os.getpid(), marks)
+try:
+    forking.call_forked(fails, set_up=mark)
+except OSError as exc:
+    print(exc.errno, exc.filename)
+event = threading.Event()
+thread = threading.Thread(target=event.wait)
+thread.start()
+print(forking.call_forked(os.getpid, set_up=mark) == os.getpid(), marks)
+event.set()
+"""
+
+
+def test_a_call_forked_runs_in_a_child_set_up_there_and_raises_its_error() -> None:
+    """Its result and error come back; set_up runs in the child only; a process that may not
+    fork makes the call itself, without set_up."""
+    lines = _in_a_fresh_process(CALL_FORKED).splitlines()
+    assert lines == ["True []", "28 f.parquet", "True []"]
+
+
 @pytest.mark.parametrize("processes", [0, 2])
 def test_a_figure_that_cannot_be_written_is_an_error_naming_it(
     tmp_path: Path, processes: int

@@ -48,6 +48,23 @@ def test_sweep_prints_the_best_runs_and_writes_its_files(tmp_path, capsys) -> No
     assert metrics == {key: float(smallest[key]) for key in METRIC_KEYS}
 
 
+def test_the_parquet_table_is_written_by_a_process_that_refuses_pandas(tmp_path) -> None:
+    """runs.parquet is written by a process forked for it, which refuses pandas (pyarrow
+    imports it only to ask whether the data is pandas'): the command's process never imports
+    it, and the table reads back as the journal's rows."""
+    pyarrow_parquet = pytest.importorskip("pyarrow.parquet")
+    args = ["sweep", *SET, "--grid", "blocks.ff.omega_s=1800,2600", "--out", str(tmp_path)]
+    script = f"import sys\nfrom ltvff.cli import main\nprint(main({args}), 'pandas' in sys.modules)"
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split()[-2:] == ["0", "False"]
+    journal = [json.loads(line) for line in (tmp_path / "runs.jsonl").read_text().splitlines()]
+    table = pyarrow_parquet.read_table(tmp_path / "runs.parquet").to_pylist()
+    assert [row["key"] for row in table] == [row["key"] for row in journal]
+    for written, row in zip(table, journal, strict=True):
+        assert {key: written[key] for key in METRIC_KEYS} == {key: row[key] for key in METRIC_KEYS}
+
+
 def _sweep_spec(folder: Path, sweep: str) -> Path:
     """A spec extending the shipped scenario with the [sweep] table `sweep`."""
     spec = folder / "tuning.toml"
