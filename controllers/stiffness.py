@@ -223,7 +223,7 @@ def _steps_at(k1: float, k2: float, Ts: float, angles: FloatArray, reach: FloatA
     real, imag = _kept_eigenvalue(k1, k2)
     size = math.hypot(real, imag)
     direction = abs(math.atan2(imag, real)) if size > 0.0 else math.pi  # 0: the direction -1
-    return RK4_MARGIN * Ts * size / np.interp(direction, angles, reach)
+    return RK4_MARGIN * Ts * size / _interpolated(direction, angles, reach)
 
 
 @kernel_helper
@@ -251,6 +251,7 @@ def _scan(
     rounding). Only the others' directions are looked up (an arctangent and the table each)."""
     squared = np.empty(k1.size)  # sizes squared
     steepest, flattest = math.inf, -math.inf  # cotangents of the directions, pi/2 + atan(cot)
+    largest = 0
     for i in range(k1.size):
         if not (math.isfinite(k1[i]) and math.isfinite(k2[i])):
             return -1, math.nan
@@ -258,7 +259,8 @@ def _scan(
         squared[i] = real * real + imag * imag
         cot = -real / imag if imag > 0.0 else math.inf  # inf: on the real axis (pi), or at rest
         steepest, flattest = min(steepest, cot), max(flattest, cot)
-    largest = np.argmax(squared)
+        if squared[i] > squared[largest]:
+            largest = i
     least_reach = _least_reach(steepest, flattest, angles, reach)
     needed = _steps_at(k1[largest], k2[largest], Ts, angles, reach) * least_reach
     size = needed / (RK4_MARGIN * Ts) * (1.0 - _ROUNDING)  # the least that may need as many
@@ -275,9 +277,45 @@ def _scan(
 def _least_reach(steepest: float, flattest: float, angles: FloatArray, reach: FloatArray) -> float:
     """The least tabulated reach over the directions pi/2 + atan(cot) of the cotangents from
     the steepest to the flattest, the table widened by _SPACINGS on each side for rounding."""
-    low = np.searchsorted(angles, math.pi / 2.0 + math.atan(steepest)) - _SPACINGS
-    high = np.searchsorted(angles, math.pi / 2.0 + math.atan(flattest)) + 1 + _SPACINGS
-    return reach[max(low, 0) : min(high, reach.size)].min()
+    low = _bisected(angles, math.pi / 2.0 + math.atan(steepest), False) - _SPACINGS
+    high = _bisected(angles, math.pi / 2.0 + math.atan(flattest), False) + 1 + _SPACINGS
+    least = math.inf
+    for i in range(max(low, 0), min(high, reach.size)):
+        least = min(least, reach[i])
+    return least
+
+
+@kernel_helper
+def _bisected(xp: FloatArray, x: float, right: bool) -> int:
+    """np.searchsorted(xp, x, "right" if right else "left") of one x in an increasing xp."""
+    low, high = 0, xp.size
+    while low < high:
+        middle = (low + high) // 2
+        if xp[middle] < x or (right and xp[middle] == x):
+            low = middle + 1
+        else:
+            high = middle
+    return low
+
+
+@kernel_helper
+def _interpolated(x: float, xp: FloatArray, fp: FloatArray) -> float:
+    """np.interp(x, xp, fp) of one x in a strictly increasing xp, its C loop's arithmetic
+    operation for operation (numba's np.interp costs over a second to compile)."""
+    if x != x:
+        return x
+    j = _bisected(xp, x, True) - 1  # xp[j] <= x < xp[j + 1]
+    if j < 0:
+        return fp[0]
+    if j >= xp.size - 1 or xp[j] == x:
+        return fp[min(j, xp.size - 1)]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    value = slope * (x - xp[j]) + fp[j]
+    if value != value:  # nan one way: the other, as numpy does
+        value = slope * (x - xp[j + 1]) + fp[j + 1]
+        if value != value and fp[j] == fp[j + 1]:
+            value = fp[j]
+    return value
 
 
 def _worst_sample(k1: FloatArray, k2: FloatArray, Ts: float) -> tuple[int, float]:

@@ -12,6 +12,8 @@ from scipy.optimize import minimize_scalar
 
 from controllers.search import bounded_minimum
 from controllers.stiffness import (
+    _bisected,
+    _interpolated,
     _reach_along,
     _reach_table,
     rk4_amplification,
@@ -54,6 +56,19 @@ def test_the_compiled_bisection_is_pythons_complex_arithmetic_to_the_bit() -> No
     angles = np.random.default_rng(0).uniform(np.pi / 2.0, np.pi, 500)
     for unit in [1j, -1.0 + 0j, *np.exp(1j * angles).tolist()]:
         assert _reach_along(unit) == _reach_along.py_func(unit)
+
+
+def test_the_compiled_table_lookup_is_numpys_to_the_bit() -> None:
+    """The tabulated reach is looked up as np.interp and np.searchsorted do, inside the table
+    and beyond it, at its angles and at nan."""
+    angles, reach = _reach_table()
+    inside = np.random.default_rng(0).uniform(np.pi / 2.0 - 0.1, np.pi + 0.1, 5000)
+    points = [*inside, *angles[::7], np.pi, np.nextafter(np.pi, 0.0), np.pi / 2.0]
+    mine = [_interpolated(x, angles, reach) for x in [*points, math.nan]]
+    np.testing.assert_array_equal(mine, np.interp([*points, math.nan], angles, reach))
+    for side in ("left", "right"):
+        found = [_bisected(angles, x, side == "right") for x in points]
+        np.testing.assert_array_equal(found, np.searchsorted(angles, points, side))
 
 
 def test_the_reach_table_is_the_exact_radius_at_its_angles() -> None:
