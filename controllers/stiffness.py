@@ -17,7 +17,6 @@ from functools import cache
 from typing import Any, NamedTuple
 
 import numpy as np
-from numba.extending import register_jitable
 from numpy.typing import ArrayLike, NDArray
 
 from blocks.loop_cache import kernel_helper
@@ -37,7 +36,6 @@ _BISECTIONS = 44  # halvings of that bracket: to 6e-14
 _REACH_ANGLES = 4097  # tabulated reach over angles [pi/2, pi]: interpolated to 2e-7
 
 
-@register_jitable
 def rk4_amplification(z: Any) -> Any:
     """R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24: the factor one classical RK4 step of
     y' = lambda y applies, z = h lambda (a complex, or _Complexes)."""
@@ -73,17 +71,14 @@ class _Complexes:
         )
 
 
-@register_jitable
 def _within(z: Any) -> Any:
     """|R(z)| <= 1 (RK4 stable at z)."""
     R = rk4_amplification(z)
     return R.real * R.real + R.imag * R.imag <= 1.0
 
 
-@kernel_helper
 def _reach_along(unit: complex) -> float:
-    """How far RK4's stability region reaches along the ray of a unit direction: bisection,
-    compiled (Python's complex arithmetic, operation for operation)."""
+    """How far RK4's stability region reaches along the ray of a unit direction: bisection."""
     low, high = _RK4_REACH
     for _ in range(_BISECTIONS):
         middle = (low + high) / 2.0
@@ -261,7 +256,12 @@ def _scan(
         steepest, flattest = min(steepest, cot), max(flattest, cot)
         if squared[i] > squared[largest]:
             largest = i
-    least_reach = _least_reach(steepest, flattest, angles, reach)
+    # the least reach over the directions pi/2 + atan(cot), the table widened for rounding
+    low = _bisected(angles, math.pi / 2.0 + math.atan(steepest), False) - _SPACINGS
+    high = _bisected(angles, math.pi / 2.0 + math.atan(flattest), False) + 1 + _SPACINGS
+    least_reach = math.inf
+    for j in range(max(low, 0), min(high, reach.size)):
+        least_reach = min(least_reach, reach[j])
     needed = _steps_at(k1[largest], k2[largest], Ts, angles, reach) * least_reach
     size = needed / (RK4_MARGIN * Ts) * (1.0 - _ROUNDING)  # the least that may need as many
     worst, most = 0, -1.0
@@ -271,18 +271,6 @@ def _scan(
             if steps > most:
                 worst, most = i, steps
     return worst, -most
-
-
-@kernel_helper
-def _least_reach(steepest: float, flattest: float, angles: FloatArray, reach: FloatArray) -> float:
-    """The least tabulated reach over the directions pi/2 + atan(cot) of the cotangents from
-    the steepest to the flattest, the table widened by _SPACINGS on each side for rounding."""
-    low = _bisected(angles, math.pi / 2.0 + math.atan(steepest), False) - _SPACINGS
-    high = _bisected(angles, math.pi / 2.0 + math.atan(flattest), False) + 1 + _SPACINGS
-    least = math.inf
-    for i in range(max(low, 0), min(high, reach.size)):
-        least = min(least, reach[i])
-    return least
 
 
 @kernel_helper

@@ -14,7 +14,6 @@ from controllers.search import bounded_minimum
 from controllers.stiffness import (
     _bisected,
     _interpolated,
-    _reach_along,
     _reach_table,
     rk4_amplification,
     rk4_stability_radius,
@@ -49,13 +48,6 @@ def test_the_bounded_minimum_is_scipys_to_the_bit(seed: int) -> None:
         theirs = minimize_scalar(f, bounds=(a, b), method="bounded", options={"xatol": xatol})
         assert x == float(theirs.x) or (math.isnan(x) and math.isnan(theirs.x))
         assert fx == float(theirs.fun) or (math.isnan(fx) and math.isnan(theirs.fun))
-
-
-def test_the_compiled_bisection_is_pythons_complex_arithmetic_to_the_bit() -> None:
-    """The exact radius is bisected in compiled code: on the same points as in Python."""
-    angles = np.random.default_rng(0).uniform(np.pi / 2.0, np.pi, 500)
-    for unit in [1j, -1.0 + 0j, *np.exp(1j * angles).tolist()]:
-        assert _reach_along(unit) == _reach_along.py_func(unit)
 
 
 def test_the_compiled_table_lookup_is_numpys_to_the_bit() -> None:
