@@ -27,7 +27,8 @@ from typing import Any
 
 import pytest
 
-from blocks.loop_cache import CACHE_ENV, FORK_ENV
+from blocks.forks import FORK_ENV
+from blocks.loop_cache import CACHE_ENV
 from blocks.system import versions
 from ltvff.metrics import write_json
 from ltvff.study import packaged_scenario
