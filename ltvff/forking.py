@@ -72,7 +72,10 @@ def call_forked(function: Callable[..., T], *args: Any, set_up: Callable[[], Non
                 answer = True, function(*args)
             except BaseException as exc:
                 answer = False, exc
-            writer.send(answer)
+            try:
+                writer.send(answer)
+            except Exception as exc:  # an answer that does not pickle: what it was, said
+                writer.send((False, RuntimeError(f"{answer[1]!r}, not sent back: {exc}")))
         finally:
             os._exit(0)
     writer.close()

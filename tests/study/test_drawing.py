@@ -151,11 +151,17 @@ def mark():
     marks.append(os.getpid())
 def fails():
     raise OSError(28, "No space left on device", "f.parquet")
+def unpicklable():
+    return lambda: 0
 print(forking.call_forked(os.getpid, set_up=mark) != os.getpid(), marks)
 try:
     forking.call_forked(fails, set_up=mark)
 except OSError as exc:
     print(exc.errno, exc.filename)
+try:
+    forking.call_forked(unpicklable, set_up=mark)
+except RuntimeError as exc:
+    print("not sent back" in str(exc))
 event = threading.Event()
 thread = threading.Thread(target=event.wait)
 thread.start()
@@ -165,10 +171,11 @@ event.set()
 
 
 def test_a_call_forked_runs_in_a_child_set_up_there_and_raises_its_error() -> None:
-    """Its result and error come back; set_up runs in the child only; a process that may not
-    fork makes the call itself, without set_up."""
+    """Its result and error come back (an answer that does not pickle: an error saying what it
+    was); set_up runs in the child only; a process that may not fork makes the call itself,
+    without set_up."""
     lines = _in_a_fresh_process(CALL_FORKED).splitlines()
-    assert lines == ["True []", "28 f.parquet", "True []"]
+    assert lines == ["True []", "28 f.parquet", "True", "True []"]
 
 
 @pytest.mark.parametrize("processes", [0, 2])
