@@ -174,7 +174,7 @@ def test_a_call_forked_runs_in_a_child_set_up_there_and_raises_its_error() -> No
     """Its result and error come back (an answer that does not pickle: an error saying what it
     was); set_up runs in the child only; a process that may not fork makes the call itself,
     without set_up."""
-    lines = _in_a_fresh_process(CALL_FORKED).splitlines()
+    lines = _in_a_fresh_process(CALL_FORKED, {"LTVFF_FORK_WORKERS": ""}).splitlines()
     assert lines == ["True []", "28 f.parquet", "True", "True []"]
 
 

@@ -55,7 +55,8 @@ def test_the_parquet_table_is_written_by_a_process_that_refuses_pandas(tmp_path)
     pyarrow_parquet = pytest.importorskip("pyarrow.parquet")
     args = ["sweep", *SET, "--grid", "blocks.ff.omega_s=1800,2600", "--out", str(tmp_path)]
     script = f"import sys\nfrom ltvff.cli import main\nprint(main({args}), 'pandas' in sys.modules)"
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    forks = {**os.environ, "LTVFF_FORK_WORKERS": ""}  # allowed, whatever the caller's setting
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=forks)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split()[-2:] == ["0", "False"]
     journal = [json.loads(line) for line in (tmp_path / "runs.jsonl").read_text().splitlines()]
