@@ -28,7 +28,7 @@ import numpy as np
 from blocks import BuildError, Param, Wiring, register
 from controllers.drivers import CheckGrid, Drivers
 from controllers.feasibility import check_feasibility_along, check_invertible_along
-from controllers.feedforward import eval_compliance, snap_feedforward
+from controllers.feedforward import compliance_coefficients, eval_compliance, snap_feedforward
 from controllers.feedforward_blocks import TimeVaryingFeedforward
 from controllers.ltv import (
     COMPLIANCE_INVERSE,
@@ -190,7 +190,7 @@ class LTVInverseFeedforward(TimeVaryingFeedforward):
         grid, mass = self.check_grid(drivers), self.model_mass()
         law, (omega_s, zeta_s) = self.law(), self.resonance()
         evaluator, poi_params = grid.poi.evaluator()
-        coefficients = np.array(grid.model.power_coefficients)
+        coefficients = compliance_coefficients(grid.model)  # as the kernels get them
 
         def gains_at(t: float | FloatArray) -> tuple[float, float] | tuple[FloatArray, FloatArray]:
             """k1, k2 of the ODE's A(t) from C(r_p(t)) and its derivatives: at one time as the
