@@ -29,10 +29,12 @@ class SizeError(BuildError):
 
 
 def parse_size(text: str, key: str = LIMIT_ENV) -> int:
-    """Bytes of '8G', '512M', '1.5T', '1e9' (binary units; 'GiB' and 'GB' read the same)."""
+    """Bytes of '8G', '512M', '1.5T', '1e9' (binary units; 'GiB' and 'GB' read the same). A
+    size refused is keyed `key` alone (rooted), whichever block's check first reads it."""
     found = _SIZE.match(text)
     if not found:
-        raise BuildError(f"must be a size like 64G, 512M or 1e9 (bytes), got {text!r}", key)
+        message = f"must be a size like 64G, 512M or 1e9 (bytes), got {text!r}"
+        raise BuildError(message, key, rooted=True)
     return int(float(found[1]) * _UNITS[found[2].upper()])
 
 

@@ -52,6 +52,14 @@ def test_the_limit_is_the_variable_or_what_the_machine_has(monkeypatch) -> None:
     assert format_bytes(7.1 * 2**50) == "7.1 PiB"
 
 
+def test_a_bad_limit_in_the_environment_is_named_by_itself_at_the_cli(capsys, monkeypatch):
+    """The variable is read at the first size checked, inside some block's check: the error
+    names the variable, not that block."""
+    monkeypatch.setenv(LIMIT_ENV, "lots")
+    error = _refused(capsys, ["check", PAPER])
+    assert error.startswith(f"ltvff: error: {LIMIT_ENV}: must be a size like 64G"), error
+
+
 def test_a_small_size_is_checked_against_the_variable_only(monkeypatch) -> None:
     """Up to UNCHECKED_BYTES the available memory is not read, beyond it it is; the variable
     limits every size."""
