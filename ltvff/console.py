@@ -22,6 +22,13 @@ STARTING_ENVIRONMENT = dict(os.environ)
 """The environment as this process started, before an import changed it (threadpoolctl sets
 KMP_DUPLICATE_LIB_OK): what a server started from this process compares with its clients'."""
 
+BLAS_SPIN = ("OPENBLAS_THREAD_TIMEOUT", "18")
+"""How long OpenBLAS's idle threads spin before they sleep: 2^18 cycles (~0.1 ms), not its
+default 2^28 (~0.1 s), which each new thread spends at start (two pools, NumPy's and SciPy's:
+0.25 s of CPU at every import) and after every threaded call, taking the cores from the
+command's own work and its drawing and sweep processes. Read by OpenBLAS when it loads: set
+before the first import of NumPy, unless the environment sets it."""
+
 STARTING_WARNINGS = (list(warnings.filters), warnings.formatwarning)
 """The warning filters and format as this process started, before ltvff.cli.main set its own:
 what a server started from this process gives the commands it runs."""
@@ -32,6 +39,7 @@ def console() -> NoReturn:
     argv = sys.argv[1:]
     code = served(argv)
     if code is None:
+        os.environ.setdefault(*BLAS_SPIN)  # a server's commands: set by its own, as here
         from ltvff.cli import leave, main
 
         leave(main(argv))

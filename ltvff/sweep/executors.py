@@ -9,7 +9,6 @@ beside a run of a few milliseconds, and smaller ones at the end, so that they fi
 from __future__ import annotations
 
 import contextlib
-import functools
 import logging
 import math
 import multiprocessing
@@ -81,28 +80,35 @@ def _exit_with_parent(parent: int) -> None:
     os._exit(1)
 
 
-def _start_worker() -> None:
+def _start_worker(forked: bool) -> None:
+    """A worker's set-up: Ctrl-C left to the parent, an end with it, one BLAS thread."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the sweep, not each worker
     threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
-    # One BLAS thread per worker: the pools of OpenBLAS threads of several processes spin on
-    # the same cores and made every run 3x slower (the runs' matrices are small anyway).
-    threadpoolctl.threadpool_limits(1)
+    if not forked:  # a forked worker has the parent's limit (one_blas_thread)
+        threadpoolctl.threadpool_limits(1)
 
 
-@functools.cache
-def _warm_threadpoolctl() -> None:
-    """threadpoolctl's first look at the BLAS libraries, done once in the parent: its first
-    call in a process takes 12 ms, and each forked worker's limit then 4 (they still look up
-    the libraries loaded then themselves)."""
-    threadpoolctl.ThreadpoolController()
+@contextlib.contextmanager
+def one_blas_thread(forking: bool) -> Iterator[None]:
+    """One BLAS thread per worker while a pool runs: the pools of OpenBLAS threads of several
+    processes spin on the same cores and made every run 3x slower (the runs' matrices are
+    small anyway). Workers forked from this process inherit the limit when it is set here,
+    before they start: setting it in a forked worker starts OpenBLAS's thread pools there
+    again (a fork stops them), and their threads spin as they start (2^28 cycles by default,
+    0.1 s each: a fifth of a 200-run sweep's time on two cores). Spawned workers set their own."""
+    if not forking:
+        yield
+        return
+    with threadpoolctl.threadpool_limits(1):
+        yield
 
 
-def _serve(connection: Connection, base: SweepBase) -> None:
+def _serve(connection: Connection, base: SweepBase, forked: bool) -> None:
     """A local worker's life: the runs of each task it is handed, their rows sent back, until
     it is told to stop (None) or its parent is gone. Tasks are read as they arrive, by a
     thread of their own: a parent handing over a task larger than the pipe holds never waits
     on a worker that waits for it to read rows."""
-    _start_worker()
+    _start_worker(forked)
     tasks: queue.SimpleQueue[list[PlannedRun] | None] = queue.SimpleQueue()
     threading.Thread(target=_receive, args=(connection, tasks), daemon=True).start()
     with contextlib.suppress(OSError):  # the parent is gone: no one reads the rows
@@ -144,7 +150,8 @@ class _Worker:
 
     def __init__(self, context: multiprocessing.context.BaseContext, base: SweepBase) -> None:
         self.connection, theirs = context.Pipe()
-        self.process = context.Process(target=_serve, args=(theirs, base), daemon=True)
+        forked = context.get_start_method() == "fork"
+        self.process = context.Process(target=_serve, args=(theirs, base, forked), daemon=True)
         self.process.start()
         theirs.close()  # the worker's end: a worker that dies closes it, and a read sees it
         self.tasks: deque[tuple[list[PlannedRun], bool]] = deque()
@@ -189,8 +196,15 @@ class Processes:
     def run(self, base: SweepBase, runs: Sequence[PlannedRun]) -> Iterator[dict[str, Any]]:
         versions()  # looked up here once, not by each forked worker at its first run
         context = _context()
-        if context.get_start_method() == "fork":
-            _warm_threadpoolctl()
+        with one_blas_thread(context.get_start_method() == "fork"):
+            yield from self._pooled(context, base, runs)
+
+    def _pooled(
+        self,
+        context: multiprocessing.context.BaseContext,
+        base: SweepBase,
+        runs: Sequence[PlannedRun],
+    ) -> Iterator[dict[str, Any]]:
         work = _Work(deque(runs), self.workers, lambda: _Worker(context, base))
         pool = [work.new_worker() for _ in range(min(self.workers, len(runs)))]
         try:
