@@ -14,7 +14,7 @@ import numba
 import numpy as np
 
 from blocks import System, load_spec
-from controllers.ltv import LTVInverse, law_of, ltv_functions, output_at, stage_of
+from controllers.ltv import MEMO_FIELDS, LTVInverse, law_of, ltv_functions, output_at, stage_of
 from controllers.poi import poi_cosine_at
 from controllers.setpoint import phase_row, phase_state_in
 from ltvff.study import SECTIONS, packaged_scenario
@@ -48,6 +48,7 @@ def fused_loop(n, Ts, sp, poi, plant, fb, ff, inv, logs):
     x_fb = np.zeros(A.shape[0])
     x_ff = np.zeros(2)
     setpoint_row, feedforward_row = 0, 0
+    no_memo = np.full((0, 1, MEMO_FIELDS), np.nan)  # every stage evaluated, none kept
     for k in range(n):
         t = k * Ts
         setpoint_row = phase_row(t, times, setpoint_row)
@@ -71,7 +72,9 @@ def fused_loop(n, Ts, sp, poi, plant, fb, ff, inv, logs):
             work[i] = acc
         for i in range(A.shape[0]):
             x_fb[i] = work[i]
-        feedforward_row = step_from(inv, stage, x_ff, t + advance, dt, substeps, feedforward_row)
+        feedforward_row = step_from(
+            inv, stage, x_ff, t + advance, dt, substeps, feedforward_row, no_memo, -1
+        )
         bank_step(x_plant, rigid_phi, rigid_gamma, phi, gamma, u_ff + u_fb)
 
 

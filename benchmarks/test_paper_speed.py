@@ -1,7 +1,9 @@
 """The full paper loop per sample: the engine against the same loop fused by hand with the
 kernels' helpers (benchmarks.paper_loop) and against the loop written for the benchmark alone
 (benchmarks.independent_loop), at the default 4 RK4 substeps and at 1; and the rows of the
-loop's speed table (issue 12): the spec as shipped, and 1 substep with 2 display points."""
+loop's speed table (issue 12): the spec as shipped, and 1 substep with 2 display points. Each
+engine run is a first run of its numbers (the feedforward's memo empty; the ratios and the
+table), and at each substeps also a run reading the memo its previous run filled (warm)."""
 
 from __future__ import annotations
 
@@ -94,9 +96,19 @@ def test_independent_paper_loop(benchmark: Any, system: System) -> None:
     benchmark.pedantic(lambda: run_independent(loop_constants, SAMPLES), rounds=ROUNDS)
 
 
-def _engine(system: System) -> Callable[[], float]:
-    """A run of the engine's loop alone [s]: run_s, as metrics.json reports it."""
-    return lambda: system.run(samples=SAMPLES, progress=False).metadata["timing"]["run_s"]
+def _engine(system: System, warm: bool = False) -> Callable[[], float]:
+    """A run of the engine's loop alone [s]: run_s, as metrics.json reports it. A first run of
+    these numbers: the feedforward's memo (Block.memo_params) emptied before it, as a single
+    `ltvff run` finds it; `warm`: the memo the previous run filled, as the runs of a sweep
+    over the law's own numbers (or the laws of a comparison) read it."""
+
+    def run() -> float:
+        if not warm:
+            for slot in system.layout.memo_slots:
+                system.layout.kernel_arrays[slot][...] = np.nan
+        return system.run(samples=SAMPLES, progress=False).metadata["timing"]["run_s"]
+
+    return run
 
 
 def _timed(run: Callable[[], Any]) -> Callable[[], float]:
@@ -133,6 +145,7 @@ def test_report_paper_loop_ratio(
         run_fused(arguments, 10)
         run_independent(loop_constants, 10)
         runs[f"engine_{n}"] = _engine(system)
+        runs[f"engine_warm_{n}"] = _engine(system, warm=True)
         runs[f"handwritten_{n}"] = _timed(lambda a=arguments: run_fused(a, SAMPLES))
         runs[f"independent_{n}"] = _timed(lambda c=loop_constants: run_independent(c, SAMPLES))
     for row, overrides in TABLE.items():
@@ -142,6 +155,7 @@ def test_report_paper_loop_ratio(
     numbers: dict[str, Any] = {
         f"{n}_substeps": {
             "engine_ns_per_sample": ns[f"engine_{n}"],
+            "engine_warm_memo_ns_per_sample": ns[f"engine_warm_{n}"],
             "handwritten_ns_per_sample": ns[f"handwritten_{n}"],
             "independent_ns_per_sample": ns[f"independent_{n}"],
             "engine_over_handwritten": ns[f"engine_{n}"] / ns[f"handwritten_{n}"],

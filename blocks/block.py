@@ -51,6 +51,11 @@ class Block:
     `affine` declares the kernels affine (output and next state) in the state and every input
     (True), or in the state and the input ports it lists, the others held: System.linearize
     is then exact to rounding instead of a finite-difference Jacobian. False: not declared.
+    `memo_params` names kernel arrays in which the kernels keep values they computed, to read
+    them again in later runs instead of computing them (values of time only, say), each
+    entry stored with what it was computed for and read only when that matches: every run of
+    a system and of its with_values copies shares them (a simulator does not copy them), and
+    binding again may hand a memo of another shape (it is replaced, not written into).
     """
 
     type_name: ClassVar[str] = ""
@@ -60,6 +65,7 @@ class Block:
     feedthrough: ClassVar[dict[str, tuple[str, ...]] | None] = None
     components: ClassVar[dict[str, tuple[tuple[str, str], ...]]] = {}
     optional_outputs: ClassVar[tuple[str, ...]] = ()
+    memo_params: ClassVar[frozenset[str]] = frozenset()
     affine: ClassVar[bool | tuple[str, ...]] = False
     _found_params: ClassVar[dict[str, Param] | None] = None  # declared_params, per class
 

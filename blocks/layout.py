@@ -39,6 +39,7 @@ class BlockLayout:
     output_kernel: Callable[..., None]
     update_kernel: Callable[..., None] | None
     optional_outputs: frozenset[str] = frozenset()  # computed only when read (Block doc)
+    memo_slots: frozenset[int] = frozenset()  # slots of its memo_params (Block doc): shared
 
 
 @dataclass(frozen=True, eq=False)
@@ -55,6 +56,11 @@ class Layout:
     signals: Mapping[str, slice]  # every output, and every exported output, in the signals
     states: Mapping[str, slice]  # every block with state, in the state vector
     n_signals: int
+
+    @property
+    def memo_slots(self) -> frozenset[int]:
+        """The slots of every block's memo arrays, which the runs share (Block.memo_params)."""
+        return frozenset().union(*(b.memo_slots for b in self.block_layouts))
 
     def leaf_outputs(self) -> list[str]:
         """Every leaf output 'block.port', in the order of the signal vector."""
@@ -73,18 +79,24 @@ def lay_out(flat: FlatDiagram, Ts: float, t_end: float | None) -> Layout:
     for path, block in blocks.items():
         prepared, (output_kernel, update_kernel), x0 = prepare_block(path, block, Ts)
         start = block_layouts[-1].state[1] if block_layouts else 0
+        slots = tuple(range(len(arrays), len(arrays) + len(prepared)))
         block_layouts.append(
             BlockLayout(
                 path=path,
                 rate=block.rate,
                 param_names=tuple(prepared),
-                param_slots=tuple(range(len(arrays), len(arrays) + len(prepared))),
+                param_slots=slots,
                 inputs=tuple((p, *offsets[flat.sources[(path, p)]]) for p in block.input_widths()),
                 outputs=tuple((p, *offsets[(path, p)]) for p in block.output_widths()),
                 state=(start, start + x0.shape[0]),
                 output_kernel=output_kernel,
                 update_kernel=update_kernel,
                 optional_outputs=frozenset(block.optional_outputs),
+                memo_slots=frozenset(
+                    slot
+                    for slot, name in zip(slots, prepared, strict=True)
+                    if name in block.memo_params
+                ),
             )
         )
         arrays += prepared.values()
@@ -221,7 +233,8 @@ def check_same_structure(
         raise BuildError("this change alters the block's structure: rebuild the diagram", key)
     for slot, new in zip(block_layout.param_slots, arrays.values(), strict=True):
         old = layout.kernel_arrays[slot]
-        if new.shape != old.shape or new.dtype != old.dtype:
+        shaped = new.ndim == old.ndim if slot in block_layout.memo_slots else new.shape == old.shape
+        if not shaped or new.dtype != old.dtype:
             raise BuildError(
                 f"this change alters the shape of kernel array {slot} of {block_layout.path}: "
                 "rebuild the diagram",

@@ -414,7 +414,10 @@ class Simulator:
         self.run_s = 0.0
         self._sig = np.zeros(max(system.layout.n_signals, 1))
         self._state = system.layout.x0.copy()
-        self._params = tuple(a.copy() for a in system.layout.kernel_arrays)
+        memos = system.layout.memo_slots  # shared by every run (Block.memo_params)
+        self._params = tuple(
+            a if slot in memos else a.copy() for slot, a in enumerate(system.layout.kernel_arrays)
+        )
         self._log_slices = [system.signals[name] for name in system.logged]
         width = sum(s.stop - s.start for s in self._log_slices)
         self._log_buffer = np.zeros((0 if keep else chunk, width))
@@ -606,8 +609,13 @@ class Simulator:
         changed = _changed_blocks(self._blocks, {name: value})
         path = next(iter(changed))
         blocks = {**self._blocks, **changed}
+        params, memos = list(self._params), self.system.layout.memo_slots
         for slot, new in rebind(self.system.layout, blocks, path, name):
-            self._params[slot][...] = new
+            if slot in memos:
+                params[slot] = new  # shared, and possibly of another shape: replaced
+            else:
+                params[slot][...] = new
+        self._params = tuple(params)
         self._blocks = blocks
 
     def results(self) -> Results:

@@ -28,6 +28,7 @@ from numpy.typing import ArrayLike
 from blocks import Block, BuildError, Wiring
 from blocks.memory import FLOAT_BYTES, require
 from controllers.feasibility import ComplianceAlong
+from controllers.ltv import MEMO_FIELDS
 from controllers.poi import FloatArray, compliance_in_time
 from controllers.poi_blocks import PoiSource
 from controllers.setpoint import PhaseTable
@@ -39,6 +40,8 @@ CHECK_POINTS = 2001
 CHECK_ARRAYS = 8  # arrays over the grid that a check holds at once (times, C, C', D, ...)
 KEPT = 8  # phase tables and check grids kept: a sweep binds one again per run, compare a few
 KEPT_POINTS = 2**18  # a longer check grid is not kept (4 arrays of it: 8 MiB)
+MEMO_BYTES = 2**22  # a feedforward's memo holds the run's first samples up to this size
+KEPT_MEMOS = 4  # memos kept: 16 MiB at most
 
 B = TypeVar("B", bound=Block)
 V = TypeVar("V")
@@ -49,7 +52,8 @@ class _Recent(Generic[V]):
     is computed from by id(): the value must hold them, so that no other object takes their id
     while it is kept."""
 
-    def __init__(self) -> None:
+    def __init__(self, kept: int = KEPT) -> None:
+        self._kept = kept
         self._values: OrderedDict[Hashable, V] = OrderedDict()
         self._lock = threading.Lock()  # runs of a sweep may bind in threads of one process
 
@@ -60,7 +64,7 @@ class _Recent(Generic[V]):
                 self._values.move_to_end(key)
                 return self._values[key]
             value = self._values[key] = compute()
-            if len(self._values) > KEPT:
+            if len(self._values) > self._kept:
                 self._values.popitem(last=False)
             return value
 
@@ -95,6 +99,7 @@ class CheckGrid:
 
 _PHASE_TABLES: _Recent[tuple[PlannedSetpoint, PhaseTable]] = _Recent()
 _CHECK_GRIDS: _Recent[CheckGrid] = _Recent()
+_MEMOS: _Recent[tuple[PoiSource, PhaseTable, FloatArray]] = _Recent(KEPT_MEMOS)
 
 
 @dataclass(frozen=True)
@@ -142,6 +147,23 @@ class Drivers:
         if n > KEPT_POINTS:
             return made()
         return _CHECK_GRIDS.get((id(poi), model.key, until, n), made)
+
+    def memo(self, model: StaticCompliance, advance: float, dt: float, stages: int) -> FloatArray:
+        """The memo of the reference and the compliance of `model` along the POI at `stages`
+        stage times of each sample of dt (controllers.ltv.recalled), advanced by `advance`:
+        the one kept for these drivers, shared by the blocks bound to them. Its entries are
+        NaN until a kernel writes them; its rows are the run's first samples, as many as
+        MEMO_BYTES holds (none without a POI: the block does not use one)."""
+        entry = stages * MEMO_FIELDS * FLOAT_BYTES
+        rows = min(math.ceil(self.span() / dt) + 1, MEMO_BYTES // entry)
+        key = (id(self.poi), id(self.phase_table), model.key, advance, dt, stages, rows)
+
+        if self.poi is None or rows == 0:
+            return np.full((0, stages, MEMO_FIELDS), np.nan)
+        poi, table = self.poi, self.phase_table
+        return _MEMOS.get(key, lambda: (poi, table, np.full((rows, stages, MEMO_FIELDS), np.nan)))[
+            2
+        ]
 
 
 def _grid_points(until: float, dt: float) -> int:

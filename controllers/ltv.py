@@ -190,6 +190,38 @@ class InverseLaw(NamedTuple):
 # resonant inverse, C for the compliance inverse, whose input is y_d''/C) and y_d''.
 Stage = tuple[float, float, float, float]
 
+MEMO_FIELDS = 5  # an entry of an inverse's memo: its stage time, then y_d'', C, C', C'' there
+
+
+@kernel_helper
+def memo_row(memo: FloatArray, t: float, dt: float) -> int:
+    """The memo's row of the block's sample at loop time t (t = j dt), or -1 past its end."""
+    j = int(t / dt + 0.5)
+    return j if j < memo.shape[0] else -1
+
+
+@kernel_helper
+def recalled(memo: FloatArray, j: int, slot: int, t: float) -> tuple[bool, Signals]:
+    """Whether entry `slot` of memo row j holds the signals at stage time t, and them: not
+    when it holds another time or none (NaN), nor a NaN value (a run of another thread may
+    be writing it: it writes the values, then the time; a value is NaN or its own)."""
+    if j < 0:
+        return False, (np.nan, np.nan, np.nan, np.nan)
+    signal = (memo[j, slot, 1], memo[j, slot, 2], memo[j, slot, 3], memo[j, slot, 4])
+    whole = signal[0] == signal[0] and signal[1] == signal[1]
+    whole = whole and signal[2] == signal[2] and signal[3] == signal[3]
+    return memo[j, slot, 0] == t and whole, signal
+
+
+@kernel_helper
+def remember(memo: FloatArray, j: int, slot: int, t: float, signal: Signals) -> None:
+    """Keep the signals at stage time t in entry `slot` of memo row j (none when j < 0)."""
+    if j >= 0:
+        memo[j, slot, 1], memo[j, slot, 2] = signal[0], signal[1]
+        memo[j, slot, 3], memo[j, slot, 4] = signal[2], signal[3]
+        memo[j, slot, 0] = t
+
+
 # Inlined into the calling kernel as numba IR (the closures over a POI evaluator, which numba's
 # disk cache cannot key; the others are blocks.loop_cache.kernel_helper): no call boundary, on
 # whose error path numba would keep the reference counts of every array the kernel holds.
@@ -254,7 +286,9 @@ class LTVFunctions(NamedTuple):
     rk4_step: Callable[[LTVInverse, FloatArray, float, float, int], None]
     samples: Callable[[LTVInverse, float, float, int, int], FloatArray]
     signals_from: Callable[[LTVInverse, float, int], tuple[Signals, int]]
-    step_from: Callable[[LTVInverse, Stage, FloatArray, float, float, int, int], int]
+    step_from: Callable[
+        [LTVInverse, Stage, FloatArray, float, float, int, int, FloatArray, int], int
+    ]
 
 
 @cache
@@ -291,7 +325,8 @@ def ltv_functions(poi: PoiEvaluator) -> LTVFunctions:
     def rk4_step(inv: LTVInverse, x: FloatArray, t: float, Ts: float, substeps: int) -> None:
         """Advance the state x in place from t to t + Ts by `substeps` classical RK4 steps."""
         signal, row = signals_from(inv, t, bisected_row(t, inv.phase_times))
-        step_from(inv, stage_of(law_of(inv), signal), x, t, Ts, substeps, row)
+        memo = np.full((0, 1, MEMO_FIELDS), np.nan)
+        step_from(inv, stage_of(law_of(inv), signal), x, t, Ts, substeps, row, memo, -1)
 
     @numba.njit(error_model="numpy")
     def samples(inv: LTVInverse, t0: float, Ts: float, n: int, substeps: int) -> FloatArray:
@@ -300,12 +335,13 @@ def ltv_functions(poi: PoiEvaluator) -> LTVFunctions:
         x = np.zeros(2)
         u = np.empty(n)
         row = 0
+        memo = np.full((0, 1, MEMO_FIELDS), np.nan)
         for k in range(n):
             t = t0 + k * Ts
             signal, row = signals_from(inv, t, row)
             stage = stage_of(law, signal)
             u[k] = output_at(law, stage, x[0], x[1])
-            row = step_from(inv, stage, x, t, Ts, substeps, row)
+            row = step_from(inv, stage, x, t, Ts, substeps, row, memo, -1)
         return u
 
     return LTVFunctions(signals, derivative, output, rk4_step, samples, signals_from, step_from)
@@ -339,30 +375,44 @@ def signals_at(
 
 def _rk4_from(
     poi: PoiEvaluator,
-) -> Callable[[LTVInverse, Stage, FloatArray, float, float, int, int], int]:
-    """step_from(inv, start, x, t, Ts, substeps, row) of the inverses along the POI `poi`."""
+) -> Callable[[LTVInverse, Stage, FloatArray, float, float, int, int, FloatArray, int], int]:
+    """step_from(inv, start, x, t, Ts, substeps, row, memo, j) of the inverses along `poi`."""
 
     @inline
     def step_from(
-        inv: LTVInverse, start: Stage, x: FloatArray, t: float, Ts: float, substeps: int, row: int
+        inv: LTVInverse,
+        start: Stage,
+        x: FloatArray,
+        t: float,
+        Ts: float,
+        substeps: int,
+        row: int,
+        memo: FloatArray,
+        j: int,
     ) -> int:
         """Advance the state x in place from t to t + Ts by `substeps` classical RK4 steps,
         `start` the stage at t; the setpoint row reached is returned.
 
         Each distinct stage time is evaluated once (start, middle, end of a step; one step's
-        end is the next one's start): 2 substeps evaluations, the start being the output's.
-        A step evaluates its two POIs (libm's sin and cos) one after the other, before the
-        arithmetic of either: measured 480 instead of 526 ns per sample of the paper loop at
-        4 substeps, the same numbers."""
+        end is the next one's start): 2 substeps evaluations, the start being the output's,
+        or read from row j of `memo` (entries 1 + 2 i and 2 + 2 i: step i's middle and end),
+        where they are kept once evaluated (j < 0: none). A step evaluates its two POIs
+        (libm's sin and cos) one after the other, before the arithmetic of either: measured
+        480 instead of 526 ns per sample of the paper loop at 4 substeps, the same numbers."""
         law = law_of(inv)
         h = Ts / substeps
         x0, x1 = x[0], x[1]
         for i in range(substeps):
             ti = t + i * h
             t_mid, t_next = ti + h / 2.0, ti + h
-            poi_mid, poi_next = poi(t_mid, inv.poi_params), poi(t_next, inv.poi_params)
-            at_mid, row = signals_at(inv, t_mid, row, poi_mid)
-            at_next, row = signals_at(inv, t_next, row, poi_next)
+            kept_mid, at_mid = recalled(memo, j, 1 + 2 * i, t_mid)
+            kept_next, at_next = recalled(memo, j, 2 + 2 * i, t_next)
+            if not (kept_mid and kept_next):
+                poi_mid, poi_next = poi(t_mid, inv.poi_params), poi(t_next, inv.poi_params)
+                at_mid, row = signals_at(inv, t_mid, row, poi_mid)
+                at_next, row = signals_at(inv, t_next, row, poi_next)
+                remember(memo, j, 1 + 2 * i, t_mid, at_mid)
+                remember(memo, j, 2 + 2 * i, t_next, at_next)
             middle, end = stage_of(law, at_mid), stage_of(law, at_next)
             at_middle = forcing_of(law, middle)
             a0, a1 = rates_at(law, start, forcing_of(law, start), x0, x1)

@@ -40,7 +40,10 @@ from controllers.ltv import (
     inline,
     inverse_gains,
     ltv_functions,
+    memo_row,
     output_at,
+    recalled,
+    remember,
     stage_of,
 )
 from controllers.poi import FloatArray, PoiEvaluator
@@ -105,8 +108,12 @@ def _ltv_kernels(poi: PoiEvaluator) -> tuple[Callable[..., None], Callable[..., 
 
     @numba.njit(error_model="numpy")
     def output(t, p, x, u, y):
-        signal, row = signals_from(inverse(p), t + p.advance[0], p.row[0])
-        p.row[0] = row
+        ta, j = t + p.advance[0], memo_row(p.memo, t, p.dt[0])
+        kept, signal = recalled(p.memo, j, 0, ta)
+        if not kept:
+            signal, row = signals_from(inverse(p), ta, p.row[0])
+            p.row[0] = row
+            remember(p.memo, j, 0, ta, signal)
         law = InverseLaw(p.law[0], p.mass[0], p.omega_s[0], p.zeta_s[0])
         stage = stage_of(law, signal)
         p.stage[0], p.stage[1], p.stage[2], p.stage[3] = stage
@@ -116,8 +123,9 @@ def _ltv_kernels(poi: PoiEvaluator) -> tuple[Callable[..., None], Callable[..., 
     @numba.njit(error_model="numpy")
     def update(t, p, x, u):
         start = (p.stage[0], p.stage[1], p.stage[2], p.stage[3])
-        ta = t + p.advance[0]
-        p.row[0] = step_from(inverse(p), start, x, ta, p.dt[0], p.substeps[0], p.row[0])
+        ta, j = t + p.advance[0], memo_row(p.memo, t, p.dt[0])
+        row = step_from(inverse(p), start, x, ta, p.dt[0], p.substeps[0], p.row[0], p.memo, j)
+        p.row[0] = row
 
     return output, update
 
@@ -142,6 +150,7 @@ class LTVInverseFeedforward(TimeVaryingFeedforward):
     # What makes the inverse stiff (the key of a too-stiff error) and what would ease it.
     stiff_key: ClassVar[str] = "poi"
     stiff_remedy: ClassVar[str] = "keep the POI farther from the zero of C(r)"
+    memo_params: ClassVar[frozenset[str]] = frozenset({"memo"})
     chosen_substeps: int | None = None  # the RK4 steps per sample it runs: set by bind
 
     def law(self) -> int:
@@ -231,6 +240,7 @@ class LTVInverseFeedforward(TimeVaryingFeedforward):
     def driven_kernel_params(self, dt: float, drivers: Drivers) -> dict[str, np.ndarray]:
         arrays = super().driven_kernel_params(dt, drivers)
         omega_s, zeta_s = self.resonance()
+        stages = 1 + 2 * int(self.chosen_substeps or 0)  # the output's, a step's middle and end
         peak_force = float(arrays["mass"][0] * np.abs(arrays["states"][:, 2]).max())
         return {
             **arrays,
@@ -241,6 +251,7 @@ class LTVInverseFeedforward(TimeVaryingFeedforward):
             "substeps": np.array([self.chosen_substeps], dtype=np.int64),
             "dt": np.array([dt]),
             "stage": np.zeros(4),  # the output's stage, where the update starts (_ltv_kernels)
+            "memo": drivers.memo(self.compliance(), self.advance_time(dt), dt, stages),
         }
 
     def kernels(self) -> tuple[Callable[..., None], Callable[..., None]]:
