@@ -18,6 +18,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 
 from blocks import LtvffError
@@ -80,31 +81,37 @@ def _scan_samples(scan_interval: tuple[float, float], t: np.ndarray, Ts: float) 
     return slice(first, min(stop, t.shape[0]))
 
 
-def _window_sums(x: np.ndarray, n: int) -> np.ndarray:
-    """Sum of every window of n consecutive samples of x and of x^2 (len(x) - n + 1 of each,
-    as the rows of the result), in O(N).
-
-    Prefix sums restart every n samples: window j n + o is the tail of block j from o plus
-    the head of block j + 1 up to o, each summed over fewer than n samples.
-    """
-    length = x.shape[0]
-    blocks = -(-length // n) + 1  # the last block of zeros completes the last windows
-    padded = np.zeros((2, blocks * n))
-    padded[0, :length] = x
-    np.multiply(x, x, out=padded[1, :length])
+@numba.njit(cache=True, error_model="numpy")
+def _window_moments(d: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and mean square of every window of n consecutive samples of d (len(d) - n + 1 of
+    each), in O(N): prefix sums restarted every n samples, window b n + o the tail of block b
+    from o plus the head of block b + 1 up to o, each summed over fewer than n samples (a last
+    block of zeros completes the last windows)."""
+    length = d.shape[0]
+    blocks = -(-length // n) + 1
     prefix = np.zeros((2, blocks, n + 1))
-    np.cumsum(padded.reshape(2, blocks, n), axis=2, out=prefix[:, :, 1:])
-    sums = prefix[:, :-1, n:] - prefix[:, :-1, :n]
-    sums += prefix[:, 1:, :n]
-    return sums.reshape(2, -1)[:, : length - n + 1]
+    for b in range(blocks):
+        for i in range(n):
+            k = b * n + i
+            v = d[k] if k < length else 0.0
+            if i == 0:
+                prefix[0, b, 1], prefix[1, b, 1] = v, v * v
+            else:
+                prefix[0, b, i + 1] = prefix[0, b, i] + v
+                prefix[1, b, i + 1] = prefix[1, b, i] + v * v
+    windows = length - n + 1
+    mean, square = np.empty(windows), np.empty(windows)
+    for j in range(windows):
+        b, o = j // n, j % n
+        mean[j] = ((prefix[0, b, n] - prefix[0, b, o]) + prefix[0, b + 1, o]) / n
+        square[j] = ((prefix[1, b, n] - prefix[1, b, o]) + prefix[1, b + 1, o]) / n
+    return mean, square
 
 
 def moving_mean_std(e: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Mean and population standard deviation of every window of n samples of e, in O(N)."""
     centre = float(np.mean(e))
-    sums = _window_sums(e - centre, n)
-    sums /= n
-    mean, variance = sums
+    mean, variance = _window_moments(e - centre, n)
     variance -= mean * mean
     np.maximum(variance, 0.0, out=variance)
     mean += centre

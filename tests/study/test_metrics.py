@@ -42,6 +42,34 @@ def test_moving_mean_and_std_match_brute_force_on_random_signals(n: int) -> None
     np.testing.assert_allclose(std, expected_std, rtol=1e-9, atol=1e-14 * scale)
 
 
+def numpy_moving_mean_std(e: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The same block-restarted prefix sums by NumPy's cumsum (ltvff's before they were
+    compiled): the numbers must not move by a bit."""
+    centre = float(np.mean(e))
+    x = e - centre
+    blocks = -(-x.shape[0] // n) + 1
+    padded = np.zeros((2, blocks * n))
+    padded[0, : x.shape[0]], padded[1, : x.shape[0]] = x, x * x
+    prefix = np.zeros((2, blocks, n + 1))
+    np.cumsum(padded.reshape(2, blocks, n), axis=2, out=prefix[:, :, 1:])
+    sums = prefix[:, :-1, n:] - prefix[:, :-1, :n]
+    sums += prefix[:, 1:, :n]
+    mean, variance = sums.reshape(2, -1)[:, : x.shape[0] - n + 1] / n
+    variance = np.maximum(variance - mean * mean, 0.0)
+    return mean + centre, np.sqrt(variance)
+
+
+def test_moving_mean_and_std_are_numpys_prefix_sums_to_the_bit() -> None:
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        length = int(rng.integers(1, 3000))
+        n = int(rng.integers(1, length + 1))
+        offset = rng.choice([0.0, 1e3, -5.0])
+        e = offset + rng.standard_normal(length) * 10.0 ** float(rng.integers(-12, 3))
+        for ours, numpys in zip(moving_mean_std(e, n), numpy_moving_mean_std(e, n), strict=True):
+            np.testing.assert_array_equal(ours, numpys)
+
+
 def test_rounding_stays_local_over_long_drifting_signals() -> None:
     rng = np.random.default_rng(3)
     k = np.arange(200_000)
