@@ -294,13 +294,15 @@ def _quantise(duration: float, elapsed: float, Ts: float | None) -> float:
     """The duration rounded up to whole samples if Ts is given, and zero if it is only residue.
 
     Residue: a duration below _NEGLIGIBLE times the time elapsed before the phase, the rounding
-    error of a bound that is already met when the phase is absent.
+    error of a bound that is already met when the phase is absent. A phase that is not residue
+    lasts one sample at least, however short beside Ts (the first, t_s, has no time elapsed
+    before it: rounded to none, it left no snap phase and the plan divided by zero).
     """
     if duration <= _NEGLIGIBLE * elapsed:
         return 0.0
     if Ts is None:
         return float(duration)
-    return math.ceil(duration / Ts - _SAMPLE_TOLERANCE) * Ts
+    return max(1, math.ceil(duration / Ts - _SAMPLE_TOLERANCE)) * Ts
 
 
 def _check_positive(name: str, value: float) -> float:

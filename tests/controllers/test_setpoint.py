@@ -9,7 +9,7 @@ from typing import NamedTuple
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
 from scipy.optimize import brentq
@@ -310,6 +310,7 @@ def _sample_time(bounds: Bounds, exponent: float) -> float:
 
 @EXAMPLES
 @given(BOUNDS, T0, st.floats(-4.0, 0.5))
+@example(Bounds(1.0, 0.001, 1.0, 1.0, 1e6), 0.0, 0.0)  # t_s 1e-9 samples: rounded to none once
 def test_rounded_to_samples(bounds: Bounds, t0: float, exponent: float) -> None:
     """Whole samples per phase, exact distance, bounds kept, and at most 15 samples slower."""
     Ts = _sample_time(bounds, exponent)
