@@ -74,8 +74,15 @@ def probed(program: str, environment: dict[str, str]) -> dict[str, Any]:
     return json.loads(done.stdout)
 
 
+# What limits OpenBLAS's pool, which a test before may have left set here (Dask sets them to 1
+# for its workers in this process's environment): without them, its default pool.
+POOL_LIMITS = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
+
+
 def without_variable() -> dict[str, str]:
-    return {key: value for key, value in os.environ.items() if key != VARIABLE}
+    """This environment without the spin's variable, OpenBLAS's pool as it comes."""
+    unset = (VARIABLE, *POOL_LIMITS)
+    return {key: value for key, value in os.environ.items() if key not in unset}
 
 
 def test_the_console_sets_the_spin_before_numpy_loads_and_keeps_the_users() -> None:
