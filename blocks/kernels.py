@@ -83,24 +83,15 @@ def _assign(dst, value):
     return copy
 
 
-@numba.njit(inline="always")
+@numba.njit(forceinline=True, fastmath={"reassoc"})
 def accumulate_nonfinite(seen: float, values: np.ndarray, start: int, stop: int) -> float:
     """seen + sum(values[start:stop]) * 0: 0 while every value seen is finite, NaN from the
     first NaN or Inf on (or from a sum that overflows, a false alarm), so one check at the end
-    covers every sample. One product by 0 per call and four partial sums (as nonfinite):
-    measured cheaper than a product and an accumulator per value."""
-    s0 = s1 = s2 = s3 = 0.0
-    j = start
-    while j + 4 <= stop:
-        s0 += values[j]
-        s1 += values[j + 1]
-        s2 += values[j + 2]
-        s3 += values[j + 3]
-        j += 4
-    while j < stop:
-        s0 += values[j]
-        j += 1
-    return seen + ((s0 + s1) + (s2 + s3)) * 0.0
+    covers every sample."""
+    total = 0.0
+    for j in range(start, stop):
+        total += values[j]
+    return seen + total * 0.0
 
 
 def _nonfinite(values: np.ndarray) -> bool:
