@@ -14,7 +14,17 @@ import numba
 import numpy as np
 
 from blocks import System, load_spec
-from controllers.ltv import MEMO_FIELDS, LTVInverse, law_of, ltv_functions, output_at, stage_of
+from controllers.ltv import (
+    MEMO_FIELDS,
+    LTVInverse,
+    law_of,
+    ltv_functions,
+    memo_row,
+    output_at,
+    recalled,
+    remember,
+    stage_of,
+)
 from controllers.poi import poi_cosine_at
 from controllers.setpoint import phase_row, phase_state_in
 from ltvff.study import SECTIONS, packaged_scenario
@@ -37,8 +47,9 @@ def paper_system(t_end: float | None = None, overrides: tuple[str, ...] = ()) ->
 
 
 @numba.njit(error_model="numpy")
-def fused_loop(n, Ts, sp, poi, plant, fb, ff, inv, logs):
-    """n samples of the paper loop; logs[:, 0..2] = err, u_ff, u_fb."""
+def fused_loop(n, Ts, sp, poi, plant, fb, ff, inv, memo, logs):
+    """n samples of the paper loop; logs[:, 0..2] = err, u_ff, u_fb; the feedforward keeps
+    its stages in `memo` and reads them there, as its kernels do."""
     times, states, snaps = sp
     beta, hyperbolic, trigonometric, one, length, rigid_phi, rigid_gamma, phi, gamma = plant
     A, B, C, D, work = fb
@@ -48,7 +59,6 @@ def fused_loop(n, Ts, sp, poi, plant, fb, ff, inv, logs):
     x_fb = np.zeros(A.shape[0])
     x_ff = np.zeros(2)
     setpoint_row, feedforward_row = 0, 0
-    no_memo = np.full((0, 1, MEMO_FIELDS), np.nan)  # every stage evaluated, none kept
     for k in range(n):
         t = k * Ts
         setpoint_row = phase_row(t, times, setpoint_row)
@@ -61,7 +71,11 @@ def fused_loop(n, Ts, sp, poi, plant, fb, ff, inv, logs):
         u_fb = D[0, 0] * e
         for j in range(C.shape[1]):
             u_fb += C[0, j] * x_fb[j]
-        signal, feedforward_row = signals_from(inv, t + advance, feedforward_row)
+        ta, j = t + advance, memo_row(memo, t, dt)
+        kept, signal = recalled(memo, j, 0, ta)
+        if not kept:
+            signal, feedforward_row = signals_from(inv, ta, feedforward_row)
+            remember(memo, j, 0, ta, signal)
         stage = stage_of(law, signal)
         u_ff = output_at(law, stage, x_ff[0], x_ff[1])
         logs[k, 0], logs[k, 1], logs[k, 2] = e, u_ff, u_fb
@@ -72,9 +86,7 @@ def fused_loop(n, Ts, sp, poi, plant, fb, ff, inv, logs):
             work[i] = acc
         for i in range(A.shape[0]):
             x_fb[i] = work[i]
-        feedforward_row = step_from(
-            inv, stage, x_ff, t + advance, dt, substeps, feedforward_row, no_memo, -1
-        )
+        feedforward_row = step_from(inv, stage, x_ff, ta, dt, substeps, feedforward_row, memo, j)
         bank_step(x_plant, rigid_phi, rigid_gamma, phi, gamma, u_ff + u_fb)
 
 
@@ -117,8 +129,17 @@ def fused_arguments(system: System) -> tuple:
     )
 
 
-def run_fused(arguments: tuple, samples: int) -> np.ndarray:
-    """Run the hand loop; (samples, 3): err, u_ff, u_fb."""
+def fused_memo(arguments: tuple, samples: int) -> np.ndarray:
+    """An empty memo for the hand loop (as the engine's at a first run): every stage of
+    every sample."""
+    substeps = arguments[5][1]
+    return np.full((samples, 1 + 2 * substeps, MEMO_FIELDS), np.nan)
+
+
+def run_fused(arguments: tuple, samples: int, memo: np.ndarray | None = None) -> np.ndarray:
+    """Run the hand loop with `memo` as it is (default: an empty one); (samples, 3): err,
+    u_ff, u_fb."""
     logs = np.empty((samples, 3))
-    fused_loop(samples, *arguments, logs)
+    memo = fused_memo(arguments, samples) if memo is None else memo
+    fused_loop(samples, *arguments, memo, logs)
     return logs

@@ -16,7 +16,14 @@ import numpy as np
 import pytest
 
 from benchmarks.independent_loop import constants, run_independent
-from benchmarks.paper_loop import LOGGED, PAPER, fused_arguments, paper_system, run_fused
+from benchmarks.paper_loop import (
+    LOGGED,
+    PAPER,
+    fused_arguments,
+    fused_memo,
+    paper_system,
+    run_fused,
+)
 from blocks import System, load_spec
 from ltvff.metrics import write_json
 from ltvff.study import SECTIONS
@@ -77,16 +84,26 @@ def test_independent_loop_computes_what_the_engine_computes(
         )
 
 
+def _empty_memos(system: System) -> None:
+    """The system's memos (Block.memo_params) emptied: its next run is a first run."""
+    for slot in system.layout.memo_slots:
+        system.layout.kernel_arrays[slot][...] = np.nan
+
+
 def test_engine_paper_loop(benchmark: Any, system: System) -> None:
     benchmark.group = "paper loop, 3400 samples"
-    benchmark.pedantic(lambda: system.run(samples=SAMPLES, progress=False), rounds=ROUNDS)
+    run = lambda: system.run(samples=SAMPLES, progress=False)  # noqa: E731
+    benchmark.pedantic(run, setup=lambda: _empty_memos(system), rounds=ROUNDS)
 
 
 def test_handwritten_paper_loop(benchmark: Any, system: System) -> None:
     benchmark.group = "paper loop, 3400 samples"
     arguments = fused_arguments(system)
+    memo = fused_memo(arguments, SAMPLES)
     run_fused(arguments, 10)
-    benchmark.pedantic(lambda: run_fused(arguments, SAMPLES), rounds=ROUNDS)
+    benchmark.pedantic(
+        lambda: run_fused(arguments, SAMPLES, memo), setup=lambda: memo.fill(np.nan), rounds=ROUNDS
+    )
 
 
 def test_independent_paper_loop(benchmark: Any, system: System) -> None:
@@ -104,22 +121,28 @@ def _engine(system: System, warm: bool = False) -> Callable[[], float]:
 
     def run() -> float:
         if not warm:
-            for slot in system.layout.memo_slots:
-                system.layout.kernel_arrays[slot][...] = np.nan
+            _empty_memos(system)
         return system.run(samples=SAMPLES, progress=False).metadata["timing"]["run_s"]
 
     return run
 
 
-def _timed(run: Callable[[], Any]) -> Callable[[], float]:
-    """A timed call of `run` [s]."""
+def _timed(run: Callable[[], Any], before: Callable[[], Any] = lambda: None) -> Callable[[], float]:
+    """A timed call of `run` [s], after an untimed call of `before`."""
 
     def timed() -> float:
+        before()
         started = time.perf_counter()
         run()
         return time.perf_counter() - started
 
     return timed
+
+
+def _handwritten(arguments: tuple) -> Callable[[], float]:
+    """A timed run of the hand loop, its memo emptied before it (as the engine's, _engine)."""
+    memo = fused_memo(arguments, SAMPLES)
+    return _timed(lambda: run_fused(arguments, SAMPLES, memo), lambda: memo.fill(np.nan))
 
 
 def _fastest(runs: dict[str, Callable[[], float]]) -> dict[str, float]:
@@ -146,7 +169,7 @@ def test_report_paper_loop_ratio(
         run_independent(loop_constants, 10)
         runs[f"engine_{n}"] = _engine(system)
         runs[f"engine_warm_{n}"] = _engine(system, warm=True)
-        runs[f"handwritten_{n}"] = _timed(lambda a=arguments: run_fused(a, SAMPLES))
+        runs[f"handwritten_{n}"] = _handwritten(arguments)
         runs[f"independent_{n}"] = _timed(lambda c=loop_constants: run_independent(c, SAMPLES))
     for row, overrides in TABLE.items():
         spec = load_spec(PAPER, extra_sections=SECTIONS).with_overrides(list(overrides))

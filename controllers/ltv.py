@@ -205,12 +205,12 @@ def recalled(memo: FloatArray, j: int, slot: int, t: float) -> tuple[bool, Signa
     """Whether entry `slot` of memo row j holds the signals at stage time t, and them: not
     when it holds another time or none (NaN), nor a NaN value (a run of another thread may
     be writing it: it writes the values, then the time; a value is NaN or its own)."""
-    if j < 0:
+    if j < 0 or memo[j, slot, 0] != t:
         return False, (np.nan, np.nan, np.nan, np.nan)
     signal = (memo[j, slot, 1], memo[j, slot, 2], memo[j, slot, 3], memo[j, slot, 4])
     whole = signal[0] == signal[0] and signal[1] == signal[1]
     whole = whole and signal[2] == signal[2] and signal[3] == signal[3]
-    return memo[j, slot, 0] == t and whole, signal
+    return whole, signal
 
 
 @kernel_helper
