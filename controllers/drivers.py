@@ -156,14 +156,14 @@ class Drivers:
         MEMO_BYTES holds (none without a POI: the block does not use one)."""
         entry = stages * MEMO_FIELDS * FLOAT_BYTES
         rows = min(math.ceil(self.span() / dt) + 1, MEMO_BYTES // entry)
-        key = (id(self.poi), id(self.phase_table), model.key, advance, dt, stages, rows)
-
         if self.poi is None or rows == 0:
             return np.full((0, stages, MEMO_FIELDS), np.nan)
         poi, table = self.poi, self.phase_table
-        return _MEMOS.get(key, lambda: (poi, table, np.full((rows, stages, MEMO_FIELDS), np.nan)))[
-            2
-        ]
+
+        def made() -> tuple[PoiSource, PhaseTable, FloatArray]:
+            return poi, table, np.full((rows, stages, MEMO_FIELDS), np.nan)
+
+        return _MEMOS.get((id(poi), id(table), model.key, advance, dt, stages, rows), made)[2]
 
 
 def _grid_points(until: float, dt: float) -> int:
