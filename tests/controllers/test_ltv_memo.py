@@ -23,6 +23,7 @@ LAWS = {
     "resonant": [],
     "printed_k1": ['blocks.ff.k1_form="printed"'],
     "compliance_inverse": ['blocks.ff.type="ff_compliance_ltv"'],
+    "resonant_at_rate_2": ["blocks.ff.rate=2"],  # a row per sample of the block's own
 }
 
 
@@ -68,7 +69,7 @@ def test_a_run_reading_the_memo_is_a_run_computing_every_stage(
     memo = memo_of(system)
     assert memo.shape[1:] == (1 + 2 * substeps, 5) and np.isnan(memo).all()
     first = ran(system)
-    assert np.isfinite(memo[:SAMPLES, :, 0]).all()  # every stage of the run kept, with its time
+    assert np.isfinite(memo[:-1, :, 0]).all()  # every stage of the run kept (a row per sample)
     second = ran(system)
     computed = ran(without_memos(overrides))
     assert_same_run(first, computed)
