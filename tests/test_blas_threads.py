@@ -93,11 +93,12 @@ def test_the_console_sets_the_spin_before_numpy_loads_and_keeps_the_users() -> N
 
 @needs_pools
 def test_idle_blas_threads_take_no_cpu_under_the_console() -> None:
-    """OpenBLAS's default, 2^28 cycles (~0.1 s) for each new thread, is some 10 ticks of 10 ms
-    a pool (20 here); the console's 2^18 cycles is none, but for a tick that the kernel's
-    sampling may charge a thread that ran briefly as it fell (a loaded machine)."""
-    assert probed(THROUGH_CONSOLE, without_variable())["idle_thread_ticks"] <= 4
-    assert probed(ALONE, without_variable())["idle_thread_ticks"] >= 10  # the test can fail
+    """OpenBLAS's default, 2^28 cycles (~0.1 s) for each new thread, is 5 to 10 ticks of 10 ms
+    a thread (20 here, two pools of one); the console's 2^18 cycles is none, but for a tick
+    that the kernel's sampling may charge a thread that ran briefly as it fell."""
+    spinning = probed(ALONE, without_variable())["idle_thread_ticks"]
+    assert spinning >= 5 * len(POOLS)  # the test can fail
+    assert probed(THROUGH_CONSOLE, without_variable())["idle_thread_ticks"] <= spinning / 5
 
 
 def _probe_row(base: Any, run: Any) -> dict[str, Any]:
