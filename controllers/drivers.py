@@ -154,9 +154,11 @@ class Drivers:
         the one kept for these drivers, shared by the blocks bound to them. Its entries are
         NaN until a kernel writes them; its rows are the run's first samples, as many as
         MEMO_BYTES holds (none without a POI: the block does not use one)."""
-        entry = stages * MEMO_FIELDS * FLOAT_BYTES
-        rows = min(math.ceil(self.span() / dt) + 1, MEMO_BYTES // entry)
-        if self.poi is None or rows == 0:
+        rows = 0
+        if self.poi is not None:  # (span() needs it when the run has no t_end)
+            entry = stages * MEMO_FIELDS * FLOAT_BYTES
+            rows = min(math.ceil(self.span() / dt) + 1, MEMO_BYTES // entry)
+        if rows == 0:
             return np.full((0, stages, MEMO_FIELDS), np.nan)
         poi, table = self.poi, self.phase_table
 

@@ -240,7 +240,7 @@ class LTVInverseFeedforward(TimeVaryingFeedforward):
     def driven_kernel_params(self, dt: float, drivers: Drivers) -> dict[str, np.ndarray]:
         arrays = super().driven_kernel_params(dt, drivers)
         omega_s, zeta_s = self.resonance()
-        stages = 1 + 2 * int(self.chosen_substeps or 0)  # the output's, a step's middle and end
+        stages = 1 + 2 * int(self.chosen_substeps)  # the output's, each step's middle and end
         peak_force = float(arrays["mass"][0] * np.abs(arrays["states"][:, 2]).max())
         return {
             **arrays,

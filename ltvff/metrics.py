@@ -94,7 +94,7 @@ def _window_moments(d: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
         for i in range(n):
             k = b * n + i
             v = d[k] if k < length else 0.0
-            if i == 0:
+            if i == 0:  # the first term as it is, as cumsum's (0.0 + -0.0 would be +0.0)
                 prefix[0, b, 1], prefix[1, b, 1] = v, v * v
             else:
                 prefix[0, b, i + 1] = prefix[0, b, i] + v
