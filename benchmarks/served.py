@@ -1,17 +1,24 @@
-"""A warm server (`ltvff serve`) for the benchmarks' served rows: started in a runtime folder of
-its own, used by the console script in the environment it started in."""
+"""A warm server for the benchmarks' served rows, started as a user's is: by the console after a
+command at a terminal (ltvff.server_autostart), in a runtime folder of its own, and used by the
+console script in the environment it started in."""
 
 from __future__ import annotations
 
+import contextlib
 import os
+import pty
 import subprocess
 import sys
 import tempfile
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from ltvff.server_autostart import STARTING_LINE
+
 CONSOLE = (str(Path(sys.executable).parent / "ltvff"),)  # the console script: uses a server
+READY_S = 300.0
 _RUNTIME: dict[str, str] = {}  # the server's runtime folder, while one runs
 
 
@@ -38,6 +45,34 @@ def served_count() -> int:
     return int(status.split(" commands served")[0].rsplit(" ", 1)[-1])
 
 
+def start_at_a_terminal() -> None:
+    """A command at a terminal (standard error a pseudo-terminal), after which the console
+    starts the server; back once the server answers."""
+    environment = served_environment()
+    environment.pop("LTVFF_SERVER", None)  # the default: a server at a terminal
+    leader, follower = pty.openpty()
+    try:
+        subprocess.run(
+            [*CONSOLE, "blocks"],
+            env=environment,
+            stdout=subprocess.DEVNULL,
+            stderr=follower,
+            check=True,
+        )
+    finally:
+        os.close(follower)
+    shown = b""
+    with contextlib.suppress(OSError):  # EIO once all is read
+        while chunk := os.read(leader, 65536):
+            shown += chunk
+    os.close(leader)
+    assert STARTING_LINE in shown.decode(), shown
+    deadline = time.monotonic() + READY_S
+    while "commands served" not in serve("--status"):
+        assert time.monotonic() < deadline, "the server did not start"
+        time.sleep(0.05)
+
+
 @contextmanager
 def warm_server(prefix: str) -> Iterator[Path]:
     """A temporary folder (named from `prefix`) with a server running, its runtime folder in
@@ -46,7 +81,7 @@ def warm_server(prefix: str) -> Iterator[Path]:
         runtime = Path(folder) / "runtime"
         runtime.mkdir(mode=0o700)
         _RUNTIME["XDG_RUNTIME_DIR"] = str(runtime)
-        assert "serving at" in serve("--idle-timeout", "900")
+        start_at_a_terminal()
         try:
             yield Path(folder)
         finally:

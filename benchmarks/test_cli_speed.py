@@ -1,9 +1,10 @@
 """The command line as a user waits for it: `ltvff run` of the paper scenario (figures and
-recording), `ltvff run --no-rerun` and `ltvff compare` (8 variants), each a subprocess on a warm
-cache, against the floor of every Python command here: `python -c "import numpy"`; the same
-three through the console script with a warm server running (`ltvff serve`, its own runtime
-folder); and for reference `ltvff run` with its figures and recording made in its own process
-(no forks).
+recording), `ltvff run --no-rerun` and `ltvff compare` (8 variants), each a subprocess of the
+console script on a warm cache without a server (LTVFF_SERVER=0: a script's, or a terminal's
+first command), against the floor of every Python command here: `python -c "import numpy"`;
+the same three as the next commands at a terminal are, served by the warm server that the
+console started after a first one there (benchmarks/served.py, its own runtime folder); and
+for reference `ltvff run` with its figures and recording made in its own process (no forks).
 
     pytest benchmarks/test_cli_speed.py -q -s      # ~4 min on 2 cores
 
@@ -15,6 +16,7 @@ issue 12's targets are in seconds on the 2-core machine of the README.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -28,7 +30,7 @@ from ltvff.metrics import write_json
 
 RESULTS = "benchmarks/results/cli_speed.json"
 ROUNDS = 5
-LTVFF = (sys.executable, "-m", "ltvff.cli")
+LTVFF = CONSOLE  # the console script, run with LTVFF_SERVER=0: no server
 ONE_PROCESS = (  # ltvff with its figures and recording made in its own process, for reference
     sys.executable,
     "-c",
@@ -54,7 +56,7 @@ def _command(row: str, out: Path) -> list[str]:
 
 def _seconds(row: str, out: Path) -> float:
     """Wall time of one subprocess of the row (its output discarded, its exit code checked)."""
-    env = served_environment() if row.endswith("_served") else None
+    env = served_environment() if row.endswith("_served") else {**os.environ, "LTVFF_SERVER": "0"}
     started = time.perf_counter()
     subprocess.run(_command(row, out), check=True, capture_output=True, env=env)
     return time.perf_counter() - started

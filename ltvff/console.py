@@ -1,6 +1,7 @@
 """The `ltvff` console script: a command is run by the warm server of this Python environment
 (`ltvff serve`, docs/server.md) when one runs and would behave exactly as this process, else
-here as ltvff.cli.console runs it. Only the standard library is imported before that is known,
+here as ltvff.cli.console runs it, which at a terminal then starts the server for the next
+commands (ltvff.server_autostart). Only the standard library is imported before that is known,
 and only what finding a server takes until one is found.
 """
 
@@ -16,7 +17,8 @@ if TYPE_CHECKING:
     from typing import NoReturn
 
 SERVER_ENV = "LTVFF_SERVER"
-"""Set to 0, the console never uses a server."""
+"""0: the console never uses a server, nor starts one; 1: it starts one after a command it ran
+itself, also without a terminal; unset: at a terminal (ltvff.server_autostart)."""
 
 STARTING_ENVIRONMENT = dict(os.environ)
 """The environment as this process started, before an import changed it (threadpoolctl sets
@@ -42,9 +44,22 @@ def console() -> NoReturn:
         os.environ.setdefault(*BLAS_SPIN)  # a server's commands: set by its own, as here
         from ltvff.cli import leave, main
 
-        leave(main(argv))
+        code = main(argv)
+        _start_server_for_next_commands(argv)
+        leave(code)
     sys.stderr.flush()  # what this process printed itself (a server that stopped mid-command)
     os._exit(code)
+
+
+def _start_server_for_next_commands(argv: Sequence[str]) -> None:
+    """After a command run here, at a terminal: start this environment's server, and say so,
+    when none runs (ltvff.server_autostart)."""
+    from ltvff import server_autostart
+
+    if server_autostart.wanted(
+        argv, STARTING_ENVIRONMENT
+    ) and server_autostart.start_for_next_commands(STARTING_ENVIRONMENT):
+        print(server_autostart.STARTING_LINE, file=sys.stderr)
 
 
 def served(argv: Sequence[str]) -> int | None:

@@ -16,6 +16,7 @@ if TYPE_CHECKING:
     from typing import Any
 
 RUNTIME_ENV = "XDG_RUNTIME_DIR"
+DEFAULT_IDLE_S = 900.0  # how long a server waits for a command before it stops
 MAX_SOCKET_PATH = 107  # bytes of a UNIX socket's path (sun_path less its terminating NUL)
 
 
@@ -25,12 +26,14 @@ class UnsafeFolder(Exception):
 
 class ServerFiles:
     """The socket, state and log in `folder` of the server of this interpreter (a virtual
-    environment has its own), named by a checksum of sys.executable."""
+    environment has its own), named by a checksum of sys.executable, and the lock that a
+    server started by the console holds while it starts (ltvff.server_autostart)."""
 
     def __init__(self, folder: str) -> None:
         base = os.path.join(folder, f"{zlib.crc32(os.fsencode(sys.executable)):08x}")
         self.folder = folder
         self.socket, self.state, self.log = f"{base}.sock", f"{base}.state", f"{base}.log"
+        self.lock = f"{base}.lock"
 
 
 def server_folder() -> str:

@@ -281,6 +281,7 @@ def test_the_console_imports_only_the_standard_library_to_decide(tmp_path) -> No
         "    if m.split('.')[0] not in sys.stdlib_module_names))\n"
     )
     env = {**os.environ, "XDG_RUNTIME_DIR": str(tmp_path)}
+    env.pop("LTVFF_SERVER", None)  # (the suite's: no server)
     done = subprocess.run(
         [sys.executable, "-c", probe], env=env, capture_output=True, text=True, timeout=60
     )

@@ -12,14 +12,19 @@ import time
 from blocks import LtvffError
 from ltvff.console import STARTING_ENVIRONMENT
 from ltvff.server_client import ask
-from ltvff.server_files import ServerFiles, UnsafeFolder, checked_folder, found_server
+from ltvff.server_files import (
+    DEFAULT_IDLE_S,
+    ServerFiles,
+    UnsafeFolder,
+    checked_folder,
+    found_server,
+)
 from ltvff.server_snapshot import unusable
 
 from .common import EXIT_OK
 
 NAME = "serve"
 HELP = "keep a warm process that runs the commands of this environment faster"
-DEFAULT_IDLE_S = 900.0
 STOP_WAIT_S = 10.0  # for a server with no command running to end after --stop
 
 
