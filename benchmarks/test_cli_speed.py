@@ -5,6 +5,9 @@ first command), against the floor of every Python command here: `python -c "impo
 the same three as the next commands at a terminal are, served by the warm server that the
 console started after a first one there (benchmarks/served.py, its own runtime folder); and
 for reference `ltvff run` with its figures and recording made in its own process (no forks).
+The same run repeated finds all its figures drawn before (ltvff.figure_cache); the rows of a
+new design set a feedforward damping never run before, so that error.png is drawn each time
+(bode.png and the trajectory's figures are the same, and copied), as when a user tunes it.
 
     pytest benchmarks/test_cli_speed.py -q -s      # ~4 min on 2 cores
 
@@ -15,6 +18,7 @@ issue 12's targets are in seconds on the 2-core machine of the README.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import subprocess
@@ -29,6 +33,7 @@ from benchmarks.served import CONSOLE, served_count, served_environment, warm_se
 from ltvff.metrics import write_json
 
 RESULTS = "benchmarks/results/cli_speed.json"
+DESIGNS = itertools.count(int(time.time()))  # a new design's number: never seen by the cache
 ROUNDS = 5
 LTVFF = CONSOLE  # the console script, run with LTVFF_SERVER=0: no server
 ONE_PROCESS = (  # ltvff with its figures and recording made in its own process, for reference
@@ -41,6 +46,8 @@ ROWS = {
     "floor": ((sys.executable, "-c", "import numpy"), None),
     "run": ((*LTVFF, "run", "--force", "--out"), 1.5),
     "run_no_rerun": ((*LTVFF, "run", "--no-rerun", "--force", "--out"), 1.2),
+    "run_new_design": ((*LTVFF, "run", "--force", "--out"), 1.5),
+    "run_no_rerun_new_design": ((*LTVFF, "run", "--no-rerun", "--force", "--out"), 1.2),
     "compare": ((*LTVFF, "compare", "--force", "--out"), 2.0),
     "run_in_one_process": ((*ONE_PROCESS, "run", "--force", "--out"), None),
     "run_served": ((*CONSOLE, "run", "--force", "--out"), 1.5),
@@ -50,8 +57,12 @@ ROWS = {
 
 
 def _command(row: str, out: Path) -> list[str]:
+    """The row's command; a new design's with a feedforward damping never run before."""
     command, _ = ROWS[row]
-    return [*command, str(out / row)] if row != "floor" else list(command)
+    if row == "floor":
+        return list(command)
+    new = ["--set", f"blocks.ff.zeta_s={0.2 + 1e-9 * next(DESIGNS)}"] if "new_design" in row else []
+    return [*command, str(out / row), *new]
 
 
 def _seconds(row: str, out: Path) -> float:

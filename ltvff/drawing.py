@@ -5,7 +5,8 @@ layout, PNG encoding) costs more than the run: so a `Drawer` starts its worker w
 starts, the worker imports and warms up matplotlib while the job checks, builds and runs (and
 makes the empty figures of ltvff.figure_panels.AHEAD, ticks included, until it is asked), and then
 draws the job's `FigureTask`s (a drawing function of ltvff.figures by name, its arrays and
-text, its file) in up to `processes` processes forked from it, warm. Each figure is drawn
+text, its file) in up to `processes` processes forked from it, warm, or copies those drawn
+before with the same arguments and settings (ltvff.figure_cache). Each figure is drawn
 into a temporary file beside its own, which the job moves into place once it has them all: a
 job that fails first leaves none of them. The job's own process never imports matplotlib.
 The worker is forked on Linux (it starts at once with the parent's modules); elsewhere, and
@@ -45,16 +46,25 @@ class FigureTask:
     module: str = "ltvff.figures"
 
 
-Drawing = tuple[FigureTask, Path]  # a task and the temporary file it is drawn into
+FIGURES = "ltvff.figures"
+Drawing = tuple[FigureTask, Path, str | None]
+"""A task, the temporary file it is drawn into, and its figure's key (ltvff.figure_cache) when
+the job knows it."""
 _COPIES: set[int] = set()  # in a worker: the processes it forked that are drawing
 
 
-def _draw(task: FigureTask, tmp: Path) -> Answer:
-    """Draw the task's figure into `tmp`; an error writing it names the figure's file."""
-    from ltvff import figures
+def _draw(task: FigureTask, tmp: Path, figure_key: str | None = None) -> Answer:
+    """Draw the task's figure into `tmp`, or copy the one drawn before (ltvff.figure_cache),
+    and keep what is drawn; an error writing it names the figure's file."""
+    from ltvff import figure_cache, figures
 
     try:
-        figures.draw(task, tmp)
+        if figure_key is None:
+            environment = figure_cache.drawing_environment(task.module)
+            figure_key = figure_cache.key(environment, figure_cache.payload(task))
+        if not figure_cache.copy_kept(figure_key, tmp):
+            figures.draw(task, tmp)
+            figure_cache.keep(figure_key, tmp)
     except OSError as exc:
         return False, _naming(exc, task.path)
     except Exception as exc:
@@ -72,7 +82,7 @@ def _shares(drawings: Sequence[Drawing], processes: int) -> list[list[int]]:
     with the least to draw so far (ltvff.figures.COSTS; 1 for a drawing it does not list)."""
     from ltvff.figures import COSTS
 
-    cost = [COSTS.get(task.drawing, 1.0) for task, _ in drawings]
+    cost = [COSTS.get(task.drawing, 1.0) for task, _, _ in drawings]
     shares: list[list[int]] = [[] for _ in range(processes)]
     loads = [0.0] * processes
     for i in sorted(range(len(drawings)), key=lambda i: -cost[i]):
@@ -133,13 +143,15 @@ def _make_ahead_until_asked(connection: Connection) -> None:
 
 
 def _serve(connection: Connection, parent_end: Connection, processes: int, ahead: bool) -> None:
-    """The worker: warm up matplotlib and make figures ahead (when `ahead`), then answer each
-    list of drawings received until EOF."""
+    """The worker: tell the job its drawing environment (ltvff.figure_cache), warm up
+    matplotlib and make figures ahead (when `ahead`), then answer each list of drawings
+    received until EOF."""
     parent_end.close()  # so that a parent that dies ends this worker (EOF), not strands it
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     signal.signal(signal.SIGTERM, _stop)
-    from ltvff import figures
+    from ltvff import figure_cache, figures
 
+    connection.send(figure_cache.drawing_environment(FIGURES))
     figures.warm_up()
     if ahead:
         _make_ahead_until_asked(connection)
@@ -163,44 +175,68 @@ class Drawer(forking.ClosedOnExit):
         count = min(wanted, os.cpu_count() or 1) if forking.fork_safe() else 0
         self._worker: BaseProcess | None = None
         self._drawings: list[Drawing] = []
+        self._copied: set[int] = set()  # of the drawings: those copied from the figure cache
+        self._environment: bytes | None = None  # the worker's drawing environment, once told
         if count > 0:
             self._worker, self._connection = forking.start(_serve, count, ahead, daemon=True)
 
     def submit(self, tasks: Sequence[FigureTask]) -> None:
-        """Start drawing the tasks (in this process: when drawn() is called); one submit()
-        at a time."""
+        """Start drawing the tasks (in this process: when drawn() is called), those of
+        ltvff.figures drawn before copied here at once; one submit() at a time."""
+        from ltvff import figure_cache
+
         assert not self._drawings, "drawn() takes the figures of the last submit() first"
+        environment = self._drawing_environment() if tasks else None
         for task in tasks:
-            self._drawings.append((task, temporary_beside(task.path, suffix=".png")))
-        if self._worker is not None and self._drawings:
+            tmp = temporary_beside(task.path, suffix=".png")
+            figure_key = None
+            if environment is not None and task.module == FIGURES:
+                figure_key = figure_cache.key(environment, figure_cache.payload(task))
+            if figure_key is not None and figure_cache.copy_kept(figure_key, tmp):
+                self._copied.add(len(self._drawings))
+            self._drawings.append((task, tmp, figure_key))
+        if self._worker is not None and self._to_draw():
             try:
-                self._connection.send(self._drawings)
+                self._connection.send(self._to_draw())
             except OSError:  # the worker is gone (killed, or failed to start): draw here
                 self._worker = None
+
+    def _drawing_environment(self) -> bytes | None:
+        """The worker's drawing environment, which it tells first (None without a worker)."""
+        if self._environment is None and self._worker is not None:
+            try:
+                self._environment = self._connection.recv()
+            except (EOFError, OSError):  # the worker is gone: the figures are drawn here
+                self._worker = None
+        return self._environment
+
+    def _to_draw(self) -> list[Drawing]:
+        return [d for i, d in enumerate(self._drawings) if i not in self._copied]
 
     def drawn(self) -> list[Path]:
         """The files of the tasks submitted, in task order, moved into place once all are
         drawn; else the first error of a drawing, raised once the others are drawn."""
         if not self._drawings:
             return []
-        if self._worker is None:
-            answers = [_draw(task, tmp) for task, tmp in self._drawings]
-        else:
+        to_draw = self._to_draw()
+        answers: list[Answer] = []
+        if to_draw and self._worker is not None:
             try:
                 answers = self._connection.recv()
             except (EOFError, OSError):  # the worker died while drawing: draw them here
                 self._worker = None
-                answers = [_draw(task, tmp) for task, tmp in self._drawings]
+        if to_draw and self._worker is None:
+            answers = [_draw(*drawing) for drawing in to_draw]
         for ok, error in answers:
             if not ok:
                 raise error
-        for task, tmp in self._drawings:
+        for task, tmp, _ in self._drawings:
             try:
                 publish(tmp, task.path)
             except OSError as exc:
                 raise _naming(exc, task.path) from None
-        drawings, self._drawings = self._drawings, []
-        return [task.path for task, _ in drawings]
+        drawings, self._drawings, self._copied = self._drawings, [], set()
+        return [task.path for task, _, _ in drawings]
 
     def draw(self, tasks: Sequence[FigureTask]) -> list[Path]:
         """submit() the tasks and wait until they are drawn()."""
@@ -216,5 +252,5 @@ class Drawer(forking.ClosedOnExit):
             worker.terminate()
             worker.join()
         drawings, self._drawings = self._drawings, []
-        for _, tmp in drawings:
+        for _, tmp, _ in drawings:
             tmp.unlink(missing_ok=True)

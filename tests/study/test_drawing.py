@@ -106,7 +106,8 @@ def _in_a_fresh_process(code: str, env: dict[str, str] | None = None) -> str:
 def test_workers_draw_the_figures_this_process_draws(tmp_path: Path) -> None:
     _in_a_fresh_process(
         "from pathlib import Path; from tests.study.test_drawing import draw_here_and_in_workers; "
-        f"draw_here_and_in_workers(Path({str(tmp_path)!r}))"
+        f"draw_here_and_in_workers(Path({str(tmp_path)!r}))",
+        env={"LTVFF_FIGURE_CACHE": "0"},  # each drawn (not copied from the figures kept)
     )
 
 
