@@ -97,7 +97,7 @@ def rk4_stability_radius(direction: ArrayLike) -> FloatArray:
     direction and its conjugate reach as far (R(conj z) = conj R(z), in floating point too).
     """
     directions = np.asarray(direction, dtype=np.complex128)
-    units = directions / np.abs(directions)
+    units = directions / np.hypot(directions.real, directions.imag)  # C's hypot, as compiled
     upper = [(unit.real, abs(unit.imag)) for unit in units.ravel().tolist()]
     reach: dict[tuple[float, float], float] = {}
     for unit in upper:
@@ -148,7 +148,7 @@ def rk4_steps_needed(
     """
     lam = np.asarray(eigenvalues, dtype=np.complex128)
     kept = np.minimum(lam.real, 0.0) + 1j * lam.imag
-    size = np.abs(kept)
+    size = np.hypot(kept.real, kept.imag)  # C's hypot (np.abs's SIMD one differs by an ulp)
     reach = radius(np.where(size > 0.0, kept, -1.0))  # 0 needs no step at all
     return RK4_MARGIN * Ts * size / reach
 
@@ -191,10 +191,88 @@ def stiffest_point(
 
     t_worst, _ = refined_near(minus_steps, grid, *_worst_sample(k1, k2, Ts))
     gains = evaluated[t_worst] if t_worst in evaluated else gains_at(t_worst)
-    lam = inverse_eigenvalues(*gains)
+    return Stiffness(t_worst, *_exact_steps_at(*gains, Ts))
+
+
+def _exact_steps_at(k1: Any, k2: Any, Ts: float) -> tuple[complex, float]:
+    """(eigenvalue, steps) of the eigenvalue of A(k1, k2) that needs the most RK4 steps, by
+    the exact radius: rk4_steps_needed(inverse_eigenvalues(k1, k2), Ts) and its argmax, in
+    compiled code on finite gains (the same bits), by the definition otherwise."""
+    k1, k2 = float(k1), float(k2)
+    if math.isfinite(k1) and math.isfinite(k2):
+        real, imag, steps = _exact_steps(k1, k2, Ts)
+        return complex(real, imag), float(steps)
+    lam = inverse_eigenvalues(k1, k2)
     needed = rk4_steps_needed(lam, Ts)
     worst = int(np.argmax(needed))
-    return Stiffness(t_worst, complex(lam[worst]), float(needed[worst]))
+    return complex(lam[worst]), float(needed[worst])
+
+
+@kernel_helper
+def _exact_steps(k1: float, k2: float, Ts: float) -> tuple[float, float, float]:
+    """(Re, Im, steps) of the first eigenvalue of A = [[0, 1], [k2, k1]] of those that need the
+    most RK4 steps per Ts (finite gains), the reach exact: inverse_eigenvalues, rk4_steps_needed
+    and its argmax operation for operation (NumPy's complex square root of a real, its absolute
+    value and its division by one, Python's complex arithmetic in _reach_along)."""
+    half = k1 / 2.0
+    discriminant = half * half + k2
+    if discriminant >= 0.0:  # two real eigenvalues: half + root, half - root
+        root = math.sqrt(discriminant)
+        first, second = half + root, half - root
+        steps_first = _exact_steps_of(min(first, 0.0), 0.0, Ts)
+        steps_second = _exact_steps_of(min(second, 0.0), 0.0, Ts)
+        if steps_second > steps_first:
+            return second, 0.0, steps_second
+        return first, 0.0, steps_first
+    root = math.sqrt(-discriminant)  # conjugates half +- i root need as many: the first
+    return half + 0.0, root, _exact_steps_of(min(half, 0.0), root, Ts)
+
+
+@kernel_helper
+def _exact_steps_of(real: float, imag: float, Ts: float) -> float:
+    """rk4_steps_needed of one eigenvalue (its positive real part dropped already): its size
+    over the reach along its direction (-1 for 0), the direction NumPy's complex division by
+    (size + 0j), Smith's with 1 / denominator first."""
+    size = math.hypot(real, imag)
+    if size > 0.0:
+        ratio = 0.0 / size
+        scale = 1.0 / (size + 0.0 * ratio)
+        unit_real, unit_imag = (real + imag * ratio) * scale, (imag - real * ratio) * scale
+    else:
+        unit_real, unit_imag = -1.0, 0.0
+    return RK4_MARGIN * Ts * size / _bisected_reach(unit_real, abs(unit_imag))
+
+
+@kernel_helper
+def _bisected_reach(unit_real: float, unit_imag: float) -> float:
+    """_reach_along(complex(unit_real, unit_imag)), in Python's complex arithmetic (CPython's
+    products and quotients, a float taken as x + 0j) of _within and rk4_amplification."""
+    low, high = _RK4_REACH
+    for _ in range(_BISECTIONS):
+        middle = (low + high) / 2.0
+        z_real = middle * unit_real - 0.0 * unit_imag
+        z_imag = middle * unit_imag + 0.0 * unit_real
+        q_real, q_imag = _over(z_real, z_imag, 4.0)
+        w_real, w_imag = 1.0 + q_real, 0.0 + q_imag  # 1 + z/4
+        for divisor in (3.0, 2.0, 1.0):  # 1 + z/3 (...), 1 + z/2 (...), 1 + z (...)
+            q_real, q_imag = _over(z_real, z_imag, divisor) if divisor != 1.0 else (z_real, z_imag)
+            w_real, w_imag = (
+                1.0 + (q_real * w_real - q_imag * w_imag),
+                0.0 + (q_real * w_imag + q_imag * w_real),
+            )
+        if w_real * w_real + w_imag * w_imag <= 1.0:
+            low = middle
+        else:
+            high = middle
+    return low
+
+
+@kernel_helper
+def _over(real: float, imag: float, x: float) -> tuple[float, float]:
+    """(real + i imag) / x as CPython divides by a float (x + 0j, x > 0)."""
+    ratio = 0.0 / x
+    denominator = x + 0.0 * ratio
+    return (real + imag * ratio) / denominator, (imag - real * ratio) / denominator
 
 
 _ROUNDING = 1e-9  # relative slack of the bound of _scan for its rounding: far above it

@@ -1,6 +1,7 @@
 """The build-time searches against their independent references: the bounded minimiser against
-scipy's minimize_scalar(method="bounded") to the bit, and RK4's tabulated reach against the
-bisection of |R| = 1 along each direction and against R itself."""
+scipy's minimize_scalar(method="bounded") to the bit, RK4's tabulated reach against the
+bisection of |R| = 1 along each direction and against R itself, and the compiled steps at the
+worst point against the arrays' definition to the bit."""
 
 from __future__ import annotations
 
@@ -13,10 +14,14 @@ from scipy.optimize import minimize_scalar
 from controllers.search import bounded_minimum
 from controllers.stiffness import (
     _bisected,
+    _exact_steps,
+    _exact_steps_at,
     _interpolated,
     _reach_table,
+    inverse_eigenvalues,
     rk4_amplification,
     rk4_stability_radius,
+    rk4_steps_needed,
 )
 
 
@@ -79,3 +84,30 @@ def test_the_reach_is_where_rk4_stops_being_stable() -> None:
     beyond = np.abs(rk4_amplification((reach[1:] * (1 + 1e-9)) * units))
     assert np.all(inside <= 1.0) and np.all(beyond > 1.0)
     assert reach[0] == pytest.approx(2.0 * math.sqrt(2.0), rel=1e-12)
+
+
+def _exact_by_definition(k1: float, k2: float, Ts: float) -> tuple[complex, float]:
+    """The eigenvalue that needs the most RK4 steps (the first of equals) and its steps, by
+    the arrays' definition: inverse_eigenvalues, rk4_steps_needed with the exact radius."""
+    with np.errstate(over="ignore", invalid="ignore"):  # the overflowing cases: inf and nan
+        lam = inverse_eigenvalues(k1, k2)
+        needed = rk4_steps_needed(lam, Ts)
+    worst = int(np.argmax(needed))
+    return complex(lam[worst]), float(needed[worst])
+
+
+def test_the_compiled_exact_steps_are_the_definitions_to_the_bit() -> None:
+    """The worst point's steps (stiffest_point's last step, compiled) on random gains over
+    twelve decades, real and complex eigenvalues, either sign, zeros and overflow."""
+    rng = np.random.default_rng(3)
+    cases = [(0.0, 0.0), (-0.0, 0.0), (0.0, -1.0), (-1.0, 0.0), (1.0, 0.0), (2.0, -1.0)]
+    cases += [(-2.0, -1.0), (5.0, 3.0), (-1e200, 1e200), (1e200, -1e300), (3e-300, -1e-310)]
+    for scale in (1e-6, 1e-3, 1.0, 1e3, 1e6):
+        k1 = rng.normal(size=400) * scale
+        k2 = rng.normal(size=400) * scale**2 * 10.0 ** rng.uniform(-4, 4, size=400)
+        cases += list(zip(k1.tolist(), k2.tolist(), strict=True))
+    for Ts in (1e-4, 2.5e-5):
+        for k1, k2 in cases:
+            real, imag, steps = _exact_steps(k1, k2, Ts)
+            assert (complex(real, imag), steps) == _exact_by_definition(k1, k2, Ts), (k1, k2)
+    assert _exact_steps_at(math.nan, 1.0, 1e-4)[1] != _exact_steps_at(math.nan, 1.0, 1e-4)[1]
