@@ -140,6 +140,16 @@ def _left_out(param: Param, value: Any) -> bool:
 
 
 def _number(param: Param, value: Any) -> np.ndarray:
+    """A number parameter's value as a read-only float array: a valid float for a scalar
+    parameter (a sweep's every run) without the array checks, which decide the rest."""
+    if isinstance(value, float) and _plain_scalar(param, value):
+        array = np.array(value, dtype=np.float64)
+        array.setflags(write=False)
+        return array
+    return _number_array(param, value)
+
+
+def _number_array(param: Param, value: Any) -> np.ndarray:
     if isinstance(value, bool | str) or value is None:
         raise BuildError(f"must be a number or array of numbers, got {value!r}", param.name)
     try:
@@ -170,6 +180,14 @@ def _number(param: Param, value: Any) -> np.ndarray:
     return array
 
 
+def _plain_scalar(param: Param, value: float) -> bool:
+    """Whether a float is valid for a number parameter that takes a scalar, checked as the
+    general path checks its 0-d array (finite, every bound held); False sends it there."""
+    if param.shape not in (None, ()) or not math.isfinite(value):
+        return False
+    return all(_HOLDS_SCALAR[relation](value, float(bound)) for relation, bound in param.bounds())
+
+
 def _empty_default(param: Param) -> bool:
     """Whether the parameter's default is an empty array: then empty means 'not given' (e.g.
     derive it); otherwise an empty value has no meaning (a gain of no channels)."""
@@ -181,6 +199,12 @@ _HOLDS = {
     ">": np.greater,
     "<=": np.less_equal,
     "<": np.less,
+}
+_HOLDS_SCALAR: dict[str, Callable[[float, float], bool]] = {
+    ">=": float.__ge__,
+    ">": float.__gt__,
+    "<=": float.__le__,
+    "<": float.__lt__,
 }
 
 
