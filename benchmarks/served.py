@@ -14,6 +14,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 from ltvff.server_autostart import STARTING_LINE
 
@@ -45,19 +46,14 @@ def served_count() -> int:
     return int(status.split(" commands served")[0].rsplit(" ", 1)[-1])
 
 
-def start_at_a_terminal() -> None:
-    """A command at a terminal (standard error a pseudo-terminal), after which the console
-    starts the server; back once the server answers."""
-    environment = served_environment()
-    environment.pop("LTVFF_SERVER", None)  # the default: a server at a terminal
+def at_a_terminal(command: list[str], **options: Any) -> tuple[int, bytes, bytes]:
+    """Run `command` (subprocess.run's `options`) with standard error on a terminal (a
+    pseudo-terminal's) and standard output a pipe: (exit code, stdout, what the terminal
+    showed, its line ends as written)."""
     leader, follower = pty.openpty()
     try:
-        subprocess.run(
-            [*CONSOLE, "blocks"],
-            env=environment,
-            stdout=subprocess.DEVNULL,
-            stderr=follower,
-            check=True,
+        done = subprocess.run(
+            command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=follower, **options
         )
     finally:
         os.close(follower)
@@ -66,7 +62,16 @@ def start_at_a_terminal() -> None:
         while chunk := os.read(leader, 65536):
             shown += chunk
     os.close(leader)
-    assert STARTING_LINE in shown.decode(), shown
+    return done.returncode, done.stdout, shown.replace(b"\r\n", b"\n")
+
+
+def start_at_a_terminal() -> None:
+    """A command at a terminal, after which the console starts the server; back once the
+    server answers."""
+    environment = served_environment()
+    environment.pop("LTVFF_SERVER", None)  # the default: a server at a terminal
+    code, _, shown = at_a_terminal([*CONSOLE, "blocks"], env=environment)
+    assert code == 0 and STARTING_LINE in shown.decode(), shown
     deadline = time.monotonic() + READY_S
     while "commands served" not in serve("--status"):
         assert time.monotonic() < deadline, "the server did not start"

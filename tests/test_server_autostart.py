@@ -7,13 +7,13 @@ from __future__ import annotations
 
 import fcntl
 import os
-import pty
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from benchmarks.served import at_a_terminal
 from ltvff.server_autostart import STARTING_LINE
 from ltvff.server_files import read_state
 
@@ -36,30 +36,11 @@ def served(tmp_path: Path):
 def at_terminal(
     served: Served, *args: str, env: dict[str, str] | None = None
 ) -> tuple[int, bytes, bytes]:
-    """A console command with standard error on a terminal (a pseudo-terminal's), standard
-    output a pipe: (exit code, stdout, what the terminal showed)."""
-    leader, follower = pty.openpty()
-    try:
-        done = subprocess.run(
-            served.command(*args),
-            cwd=served.work,
-            env={**served.env, **(env or {})},
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=follower,
-            timeout=TIMEOUT_S,
-        )
-    finally:
-        os.close(follower)
-    shown = b""
-    try:
-        while chunk := os.read(leader, 65536):
-            shown += chunk
-    except OSError:  # EIO: the terminal's other end is closed and read
-        pass
-    finally:
-        os.close(leader)
-    return done.returncode, done.stdout, shown.replace(b"\r\n", b"\n")
+    """A console command with standard error on a terminal, standard output a pipe: (exit
+    code, stdout, what the terminal showed)."""
+    return at_a_terminal(
+        served.command(*args), cwd=served.work, env={**served.env, **(env or {})}, timeout=TIMEOUT_S
+    )
 
 
 def none_started(served: Served) -> bool:
