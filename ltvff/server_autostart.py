@@ -10,6 +10,7 @@ import fcntl
 import os
 import subprocess
 import sys
+import time
 
 from ltvff.console import SERVER_ENV
 from ltvff.server_files import DEFAULT_IDLE_S, ServerFiles, UnsafeFolder, checked_folder, read_state
@@ -52,7 +53,7 @@ def start_for_next_commands(environment: Mapping[str, str]) -> bool:
     except (UnsafeFolder, OSError):
         return False  # `ltvff serve` says why, when asked
     files = ServerFiles(folder)
-    if _running(read_state(files)):
+    if _running(read_state(files)) or _failed_lately(files):
         return False
     try:
         lock = os.open(files.lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
@@ -64,20 +65,35 @@ def start_for_next_commands(environment: Mapping[str, str]) -> bool:
         os.close(lock)
         return False
     try:  # the lock goes with `ltvff serve`, which holds it until its server is ready
-        subprocess.Popen(
-            serve_command(),
-            env=dict(environment),
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-            start_new_session=True,  # the terminal's Ctrl-C and hang-up are not its
-            pass_fds=(lock,),
-        )
+        errors = os.open(files.autostart, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        try:
+            subprocess.Popen(
+                serve_command(),
+                env=dict(environment),
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=errors,  # empty unless it could not start: then why
+                start_new_session=True,  # the terminal's Ctrl-C and hang-up are not its
+                pass_fds=(lock,),
+            )
+        finally:
+            os.close(errors)
     except OSError:
         return False
     finally:
         os.close(lock)
     return True
+
+
+def _failed_lately(files: ServerFiles) -> bool:
+    """Whether the last server started here could not start (what `ltvff serve` printed is in
+    `files.autostart`), within the idle timeout: not tried again at every command (a warm-up
+    that fails, such as one that leaves a thread, fails again); `ltvff serve` says why."""
+    try:
+        info = os.stat(files.autostart)
+    except OSError:
+        return False
+    return info.st_size > 0 and time.time() - info.st_mtime < DEFAULT_IDLE_S
 
 
 def _running(state: dict[str, Any] | None) -> bool:

@@ -26,14 +26,15 @@ class UnsafeFolder(Exception):
 
 class ServerFiles:
     """The socket, state and log in `folder` of the server of this interpreter (a virtual
-    environment has its own), named by a checksum of sys.executable, and the lock that a
-    server started by the console holds while it starts (ltvff.server_autostart)."""
+    environment has its own), named by a checksum of sys.executable; the lock that a server
+    started by the console holds while it starts, and what `ltvff serve` printed when the last
+    such start failed (ltvff.server_autostart)."""
 
     def __init__(self, folder: str) -> None:
         base = os.path.join(folder, f"{zlib.crc32(os.fsencode(sys.executable)):08x}")
         self.folder = folder
         self.socket, self.state, self.log = f"{base}.sock", f"{base}.state", f"{base}.log"
-        self.lock = f"{base}.lock"
+        self.lock, self.autostart = f"{base}.lock", f"{base}.autostart"
 
 
 def server_folder() -> str:

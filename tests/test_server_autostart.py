@@ -15,7 +15,7 @@ import pytest
 
 from benchmarks.served import at_a_terminal
 from ltvff.server_autostart import STARTING_LINE
-from ltvff.server_files import read_state
+from ltvff.server_files import ServerFiles, read_state
 
 from .server_harness import TIMEOUT_S, Served, wait_until
 
@@ -43,14 +43,14 @@ def at_terminal(
     )
 
 
-def none_started(served: Served) -> bool:
+def none_started(files: ServerFiles) -> bool:
     """No server runs and none starts: no state, and the lock free (a starting one holds it
     from before the console that started it exits)."""
-    if read_state(served.files) is not None:
+    if read_state(files) is not None:
         return False
-    if not Path(served.files.lock).exists():
+    if not Path(files.lock).exists():
         return True
-    with open(served.files.lock) as lock:
+    with open(files.lock) as lock:
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -75,9 +75,9 @@ def test_a_command_at_a_terminal_starts_the_server_for_the_next(served) -> None:
 def test_none_starts_without_a_terminal_or_when_told_not_to(served) -> None:
     piped = served.ltvff(*LISTING)
     assert piped.returncode == 0 and STARTING_LINE.encode() not in piped.stderr
-    assert none_started(served)
+    assert none_started(served.files)
     code, _, shown = at_terminal(served, *LISTING, env={"LTVFF_SERVER": "0"})
-    assert code == 0 and shown == b"" and none_started(served)
+    assert code == 0 and shown == b"" and none_started(served.files)
     told = served.ltvff(*LISTING, env={"LTVFF_SERVER": "1"})  # a script that wants one
     assert told.stderr.endswith(f"{STARTING_LINE}\n".encode())
     wait_until(lambda: ready(served), TIMEOUT_S, "the server started with LTVFF_SERVER=1")
@@ -92,7 +92,7 @@ def test_none_starts_while_one_starts_or_another_environments_runs(served) -> No
         assert code == 0 and shown == b""
     finally:
         os.close(lock)
-    assert none_started(served)
+    assert none_started(served.files)
     served.start()  # in this environment; a command of another one runs alone, starts none
     code, _, shown = at_terminal(served, *LISTING, env={"LTVFF_EXAMPLE": "other"})
     assert code == 0 and shown == b""
@@ -119,3 +119,22 @@ def test_the_server_starts_as_the_command_was_started(command, kept, tmp_path) -
         [sys.executable, *command], cwd=tmp_path, capture_output=True, text=True, check=True
     )
     assert done.stdout == f"{[sys.executable, *kept, 'serve']}\n"
+
+
+def test_a_server_that_could_not_start_is_not_tried_again_at_every_command(tmp_path) -> None:
+    runtime = tmp_path / ("r" * 120)  # too long a path for the socket: `ltvff serve` fails
+    runtime.mkdir(mode=0o700)
+    served = Served(tmp_path, env={"XDG_RUNTIME_DIR": str(runtime)})
+    files = ServerFiles(str(runtime / "ltvff"))
+    try:
+        code, _, shown = at_terminal(served, *LISTING)
+        assert code == 0 and STARTING_LINE.encode() in shown
+        wait_until(lambda: none_started(files), TIMEOUT_S, "the failed start to end")
+        why = Path(files.autostart).read_text()
+        assert "could not start" in why and "too long" in why, why
+        assert at_terminal(served, *LISTING)[2] == b""  # not tried again
+        os.utime(files.autostart, (0, 0))  # long ago: tried again
+        assert STARTING_LINE.encode() in at_terminal(served, *LISTING)[2]
+        wait_until(lambda: none_started(files), TIMEOUT_S, "the second start to end")
+    finally:
+        served.close()
