@@ -18,7 +18,6 @@ issue 12's targets are in seconds on the 2-core machine of the README.
 
 from __future__ import annotations
 
-import itertools
 import json
 import os
 import subprocess
@@ -33,7 +32,7 @@ from benchmarks.served import CONSOLE, served_count, served_environment, warm_se
 from ltvff.metrics import write_json
 
 RESULTS = "benchmarks/results/cli_speed.json"
-DESIGNS = itertools.count(int(time.time()))  # a new design's number: never seen by the cache
+
 ROUNDS = 5
 LTVFF = CONSOLE  # the console script, run with LTVFF_SERVER=0: no server
 ONE_PROCESS = (  # ltvff with its figures and recording made in its own process, for reference
@@ -56,12 +55,18 @@ ROWS = {
 }
 
 
+def new_damping() -> float:
+    """The paper's feedforward damping 0.15, changed in its 6th digit or below by the clock's
+    microseconds: a design no run has had (the figure cache has not seen its error.png)."""
+    return 0.15 + 1e-13 * (time.time_ns() // 1000 % 10**8)
+
+
 def _command(row: str, out: Path) -> list[str]:
     """The row's command; a new design's with a feedforward damping never run before."""
     command, _ = ROWS[row]
     if row == "floor":
         return list(command)
-    new = ["--set", f"blocks.ff.zeta_s={0.2 + 1e-9 * next(DESIGNS)}"] if "new_design" in row else []
+    new = ["--set", f"blocks.ff.zeta_s={new_damping()}"] if "new_design" in row else []
     return [*command, str(out / row), *new]
 
 
