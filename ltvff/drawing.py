@@ -131,30 +131,31 @@ def _stop(*_: object) -> None:
     os._exit(1)
 
 
-def _make_ahead_until_asked(connection: Connection) -> None:
-    """Make the figures of ltvff.figure_panels.AHEAD that are not made yet ahead, one by one,
-    until drawings arrive."""
-    from ltvff import figure_panels
+def _prepare_until_asked(connection: Connection, ahead: bool) -> None:
+    """Until drawings arrive (looked for between steps of about 10 ms): when `ahead`, make the
+    figures of figure_panels.AHEAD that are not made yet (error.png's first: a run of a new
+    design draws it at once), then warm matplotlib up (a warm-up's step is longer, and the
+    figures that need it are those a new design copies from the figure cache)."""
+    from ltvff import figure_panels, figures
 
-    for panels in figure_panels.missing_ahead():
+    for panels in figure_panels.missing_ahead() if ahead else []:
         if connection.poll():
             return
-        figure_panels.make_ahead(panels)
+        figure_panels.make_ahead(panels, connection.poll)
+    figures.warm_up(connection.poll)
 
 
 def _serve(connection: Connection, parent_end: Connection, processes: int, ahead: bool) -> None:
     """The worker: tell the job its drawing environment (ltvff.figure_cache), warm up
-    matplotlib and make figures ahead (when `ahead`), then answer each list of drawings
-    received until EOF."""
+    matplotlib and make figures ahead (when `ahead`) until asked, then answer each list of
+    drawings received until EOF."""
     parent_end.close()  # so that a parent that dies ends this worker (EOF), not strands it
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     signal.signal(signal.SIGTERM, _stop)
-    from ltvff import figure_cache, figures
+    from ltvff import figure_cache
 
     connection.send(figure_cache.drawing_environment(FIGURES))
-    figures.warm_up()
-    if ahead:
-        _make_ahead_until_asked(connection)
+    _prepare_until_asked(connection, ahead)
     while True:
         try:
             drawings = connection.recv()

@@ -10,6 +10,7 @@ new one. `write_png` lays a figure out once, by the renderer that draws it.
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
@@ -22,6 +23,7 @@ from matplotlib.figure import Figure
 DPI = 130
 PNG_COMPRESSION = 3  # zlib level: 40% faster to write than the default 6, files 10-20% larger
 MAJOR_TICKS_AHEAD = 12  # per axis of a figure made ahead: as many as a linear or log axis shows
+TICKS_A_STEP = 12  # made between two looks at whether a drawing waits: ~10 ms
 
 
 @dataclass(frozen=True)
@@ -43,6 +45,7 @@ ERROR_ALL = Panels((8.5, 7), rows=2)
 AHEAD = (TRACKING, SETPOINT, ONE_PANEL, BODE, ERROR_ALL)  # a run's figures, then compare's
 
 FigureAxes = tuple[Figure, list[Axes]]
+TickStep = tuple[Callable[[int], object], int]  # an axis's method making ticks up to a count
 _MADE: dict[Panels, list[tuple[dict[str, object], FigureAxes]]] = {}  # (rcParams, figure) each
 
 
@@ -53,17 +56,31 @@ def _panels(panels: Panels) -> FigureAxes:
     return figure, list(axes)
 
 
-def make_ahead(panels: Panels) -> Figure:
+def make_ahead(panels: Panels, asked: Callable[[], bool] = lambda: False) -> Figure:
     """Make a figure of the panels, with its ticks, for a drawing to start from later
     (ltvff.drawing's worker, while it waits for a job's figures): creating the ticks and axes
-    is up to a fifth of drawing a figure. The figure drawn is the one it would be without."""
+    is up to a fifth of drawing a figure. The figure drawn is the one it would be without.
+    Between steps of about 10 ms it stops when `asked()` (a drawing waits): the figure is kept
+    with the ticks made so far, and a drawing makes the others as it would anyway."""
     figure, axes = made = _panels(panels)
-    for ax in axes:
-        ax.xaxis.get_major_ticks(MAJOR_TICKS_AHEAD)
-        ax.yaxis.get_major_ticks(MAJOR_TICKS_AHEAD)
-        ax.xaxis.get_minor_ticks(panels.minor_ticks)
     _MADE.setdefault(panels, []).append((copy.deepcopy(dict(mpl.rcParams)), made))
+    for make, count in _tick_steps(axes, panels.minor_ticks):
+        if asked():
+            break
+        make(count)
     return figure
+
+
+def _tick_steps(axes: list[Axes], minor_ticks: int) -> Iterator[TickStep]:
+    """The ticks of a figure made ahead, in steps of at most TICKS_A_STEP ticks each."""
+    for ax in axes:
+        for make, total in (
+            (ax.xaxis.get_major_ticks, MAJOR_TICKS_AHEAD),
+            (ax.yaxis.get_major_ticks, MAJOR_TICKS_AHEAD),
+            (ax.xaxis.get_minor_ticks, minor_ticks),
+        ):
+            for count in range(TICKS_A_STEP, total + TICKS_A_STEP, TICKS_A_STEP):
+                yield make, min(count, total)
 
 
 def missing_ahead() -> list[Panels]:

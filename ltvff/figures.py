@@ -336,19 +336,42 @@ def draw(task: FigureTask, tmp: Path) -> None:
     write_png(figure_of(task), tmp)
 
 
+def warm_up(asked: Callable[[], bool] = lambda: False) -> None:
+    """Load what some figures use beyond text and lines, each by drawing a small figure once,
+    unsaved: the math-text parser (labels such as m/s$^2$, a log axis's 10^k) and a log axis
+    with its legend. Once per process (one forked from a warm process, as the warm server's
+    commands are, is warm); between the two it stops when `asked()`: a drawing that waits
+    loads what it needs itself (error.png needs neither, and waits for no warm-up)."""
+    for warm in WARM_UPS:
+        if asked():
+            return
+        warm()
+
+
+def warmed_up() -> bool:
+    """Whether this process is warm: every warm-up of WARM_UPS done."""
+    return all(warm.cache_info().currsize for warm in WARM_UPS)
+
+
 @functools.cache
-def warm_up() -> None:
-    """Draw a small figure with what the figures use (constrained layout, log axis, math text,
-    legend) once, unsaved: fonts, text layout and the math parser are loaded before the first
-    figure of a job is asked for. Once per process: one forked from a warm process (the warm
-    server's commands) is warm."""
+def _warm_math_text() -> None:
+    figure = Figure(figsize=(2, 2), layout="constrained")
+    ax = figure.subplots()
+    ax.set_ylabel("a [m/s$^2$]")
+    write_png(figure, io.BytesIO())
+
+
+@functools.cache
+def _warm_log_axis() -> None:
     figure = Figure(figsize=(2, 2), layout="constrained")
     ax = figure.subplots()
     ax.semilogy([1.0, 2.0], [1.0, 10.0], label="a")
-    ax.set_ylabel("a [m/s$^2$]")
     ax.set_title("warm-up")
     ax.legend()
     write_png(figure, io.BytesIO())
+
+
+WARM_UPS = (_warm_math_text, _warm_log_axis)
 
 
 def linearized_bode(

@@ -332,14 +332,14 @@ def test_the_warm_up_makes_the_figures_ahead_for_every_command() -> None:
         "import os, sys\n"
         "from ltvff import figure_panels, figures, server_warm\n"
         "server_warm.warm_up()\n"
-        "print(figure_panels.missing_ahead(), figures.warm_up.cache_info().currsize)\n"
+        "print(figure_panels.missing_ahead(), figures.warmed_up())\n"
         "print('pandas' in sys.modules, 'pyarrow.parquet' in sys.modules)\n"
         "names = {open(f'/proc/self/task/{t}/comm').read().strip()"
         " for t in os.listdir('/proc/self/task')}\n"
         "print(sorted(names), os.environ.get('JE_ARROW_MALLOC_CONF'))\n"
     )
     assert done.returncode == 0, done.stderr
-    assert done.stdout.split() == ["[]", "1", "True", "True", "['python']", "None"]
+    assert done.stdout.split() == ["[]", "True", "True", "True", "['python']", "None"]
 
 
 def test_pyarrow_and_pandas_are_loaded_without_a_thread_that_forks_badly() -> None:

@@ -9,6 +9,7 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 
@@ -60,7 +61,10 @@ def count_made_ahead(folder: Path) -> None:
 
     log = folder / "made"
 
-    def made(panels: object) -> None:  # the worker's copy of this one: it writes the log
+    make_ahead = figure_panels.make_ahead
+
+    def made(panels: figure_panels.Panels, asked: Callable[[], bool]) -> None:  # the worker's
+        make_ahead(panels, asked)
         with open(log, "a") as file:
             file.write("made\n")
 

@@ -74,6 +74,24 @@ def test_a_figure_made_ahead_is_drawn_to_the_same_pixels() -> None:
         assert np.array_equal(_pixels(drawn), _pixels(fresh)), name
 
 
+def test_a_figure_made_ahead_stops_between_steps_when_a_drawing_waits() -> None:
+    """Making a figure ahead looks at whether a drawing waits between steps of a few ticks and
+    stops there; the figure kept with the ticks made so far draws the same pixels."""
+    name, args = _started_ahead()[figures.BODE]
+    fresh = _pixels(figures.DRAWINGS[name](*args))
+    steps = len(list(figure_panels._tick_steps(figure_panels._panels(figures.BODE)[1], 50)))
+    assert steps == 2 * (1 + 1 + 5)  # per axis: 12 major x, 12 major y, minor 12, 24, 36, 48, 50
+    for allowed in (0, 1, 9, steps):
+        looks = iter([False] * allowed + [True])
+        made = figure_panels.make_ahead(figures.BODE, looks.__next__)
+        assert next(looks, None) is (True if allowed == steps else None), allowed  # looked
+        minor = [len(ax.xaxis.minorTicks) == 50 for ax in made.axes]
+        assert minor == [allowed >= steps // 2, allowed == steps], allowed
+        drawn = figures.DRAWINGS[name](*args)
+        assert drawn is made, allowed
+        assert np.array_equal(_pixels(drawn), fresh), allowed
+
+
 def test_a_figure_made_ahead_under_other_rc_params_is_not_used() -> None:
     """Ticks take their style from the rcParams when they are made: a figure made before
     the rcParams changed is never drawn."""
@@ -94,28 +112,80 @@ def test_the_drawer_makes_ahead_only_the_figures_not_made_yet(monkeypatch) -> No
         figure_panels.make_ahead(panels)
     assert figure_panels.missing_ahead() == []
     made: list[figure_panels.Panels] = []
-    monkeypatch.setattr(figure_panels, "make_ahead", made.append)
+    monkeypatch.setattr(figure_panels, "make_ahead", lambda panels, asked: made.append(panels))
 
     class Silent:
         def poll(self) -> bool:
             return False
 
-    drawing._make_ahead_until_asked(Silent())  # type: ignore[arg-type]
+    drawing._prepare_until_asked(Silent(), True)  # type: ignore[arg-type]
     assert made == []
     figure_panels.new_figure(figure_panels.BODE)  # taken by a drawing
-    drawing._make_ahead_until_asked(Silent())  # type: ignore[arg-type]
+    drawing._prepare_until_asked(Silent(), True)  # type: ignore[arg-type]
     assert made == [figure_panels.BODE]
 
 
 def test_warming_up_is_done_once_in_a_process_and_its_forks(monkeypatch) -> None:
     drawn: list[object] = []
     figures.warm_up()
+    assert figures.warmed_up()
     monkeypatch.setattr(figures, "write_png", lambda figure, target: drawn.append(figure))
     figures.warm_up()
     assert drawn == []
-    figures.warm_up.cache_clear()
+    for warm in figures.WARM_UPS:
+        warm.cache_clear()
+    assert not figures.warmed_up()
     figures.warm_up()
-    assert len(drawn) == 1
+    assert len(drawn) == len(figures.WARM_UPS) == 2
+    assert figures.warmed_up()
+
+
+def test_warming_up_stops_between_its_steps_when_a_drawing_waits(monkeypatch) -> None:
+    drawn: list[object] = []
+    monkeypatch.setattr(figures, "write_png", lambda figure, target: drawn.append(figure))
+    for warm in figures.WARM_UPS:
+        warm.cache_clear()
+    looks = iter([False, True])
+    figures.warm_up(looks.__next__)
+    assert len(drawn) == 1 and next(looks, None) is None  # one step, then it stopped
+    figures.warm_up(lambda: True)
+    assert len(drawn) == 1 and not figures.warmed_up()
+    figures.warm_up()
+    assert len(drawn) == 2 and figures.warmed_up()
+    for warm in figures.WARM_UPS:
+        warm.cache_clear()  # this process warm again, for the tests after
+
+
+def test_the_drawer_makes_the_figures_ahead_before_it_warms_up(monkeypatch) -> None:
+    """The figures drawings start from are made first, error.png's first (steps of ~10 ms that
+    a new design's drawing interrupts at once), then the warm-up; a drawing that arrives stops
+    the worker's preparation."""
+    monkeypatch.setattr(figure_panels, "_MADE", {})
+    done: list[object] = []
+    monkeypatch.setattr(figure_panels, "make_ahead", lambda panels, asked: done.append(panels))
+    monkeypatch.setattr(figures, "warm_up", lambda asked: done.append("warm-up"))
+
+    class Silent:
+        def poll(self) -> bool:
+            return False
+
+    drawing._prepare_until_asked(Silent(), True)  # type: ignore[arg-type]
+    assert done == [*figure_panels.AHEAD, "warm-up"]
+    assert figure_panels.AHEAD[0] == figure_panels.TRACKING  # error.png's
+    done.clear()
+    drawing._prepare_until_asked(Silent(), False)  # type: ignore[arg-type]
+    assert done == ["warm-up"]
+
+    class Asked:
+        def poll(self) -> bool:
+            return True
+
+    done.clear()
+    monkeypatch.setattr(figures, "warm_up", lambda asked: done.append(asked()))
+    drawing._prepare_until_asked(Asked(), True)  # type: ignore[arg-type]
+    assert done == []  # no figure made, no warm-up
+    drawing._prepare_until_asked(Asked(), False)  # type: ignore[arg-type]
+    assert done == [True]  # the warm-up told to stop
 
 
 def _sweep_line() -> Figure | None:
@@ -243,10 +313,12 @@ def test_logged_signals_draws_a_panel_per_signal() -> None:
 
 @pytest.fixture
 def saved(monkeypatch: pytest.MonkeyPatch) -> dict[str, Figure]:
-    """The figures a job draws, by file name (still written; drawn in this process)."""
+    """The figures a job draws, by file name (still written; drawn in this process, each one:
+    none copied from the figures kept by an earlier run of the tests)."""
     found: dict[str, Figure] = {}
     figure_of = figures.figure_of
     monkeypatch.setattr(drawing, "PROCESSES", 0)
+    monkeypatch.setenv("LTVFF_FIGURE_CACHE", "0")
 
     def keep(task: FigureTask) -> Figure:
         found[task.path.name] = figure_of(task)
