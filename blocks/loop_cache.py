@@ -91,44 +91,52 @@ _WARNED: set[str] = set()
 _UNCACHED = "running without the disk cache (each new process compiles again)"
 
 
-def _warn_once(message: str) -> None:
+def warn_once(message: str) -> None:
     """Warn 'ltvff cache: message' once per process, however many diagrams meet the cause."""
     if message not in _WARNED:
         _WARNED.add(message)
         warnings.warn(f"ltvff cache: {message}", CacheWarning, stacklevel=2)
 
 
-def _reason(exc: BaseException) -> str:
+def reason(exc: BaseException) -> str:
     """An exception in a few words: an OSError's strerror, else its type and message."""
     return getattr(exc, "strerror", None) or f"{type(exc).__name__}: {exc}"
 
 
-def _check_private(folder: Path) -> None:
-    """Refuse a folder another user can write to: numba's cache files are pickles, and loading
-    one runs whatever code it holds."""
+_PLANTED = "code that would run as yours"  # numba's cache files are pickles: loading one runs it
+
+
+def _check_private(folder: Path, setting: str, planted: str) -> None:
+    """Refuse a folder another user can write to, who could plant `planted` there (an error
+    naming `setting`, the variable that chose it)."""
     info = folder.stat()
-    fix = f"point {CACHE_ENV} at a folder of your own"
+    fix = f"point {setting} at a folder of your own"
     if info.st_uid != os.getuid():
-        problem = f"belongs to another user (uid {info.st_uid}), whose files would run as code"
+        problem = f"belongs to another user (uid {info.st_uid})"
     elif info.st_mode & 0o022:
-        problem = f"is writable by others (mode {info.st_mode & 0o777:o}), who could plant code"
+        problem = f"is writable by others (mode {info.st_mode & 0o777:o})"
         fix = f"chmod go-w {folder}, or {fix}"
     else:
         return
-    raise LtvffError(f"the cache folder {folder} {problem}: {fix}", CACHE_ENV)
+    raise LtvffError(
+        f"the cache folder {folder} {problem}, who could plant {planted}: {fix}", setting
+    )
 
 
-def _usable_folder(folder: Path) -> bool:
-    """Create `folder` owner-only if missing and check it is the user's alone; False (after a
-    warning) when it cannot be created or written to."""
+def usable_folder(
+    folder: Path, setting: str = CACHE_ENV, without: str = _UNCACHED, planted: str = _PLANTED
+) -> bool:
+    """Create `folder` owner-only if missing and check it is the user's alone (else an error
+    naming `setting`, that another user could plant `planted` there); False, after a warning
+    that it goes on `without` it, when it cannot be created or written to."""
     try:
         folder.mkdir(mode=0o700, parents=True, exist_ok=True)
     except OSError as exc:
-        _warn_once(f"cannot create {folder} ({_reason(exc)}): {_UNCACHED}")
+        warn_once(f"cannot create {folder} ({reason(exc)}): {without}")
         return False
-    _check_private(folder)
+    _check_private(folder, setting, planted)
     if not os.access(folder, os.W_OK | os.X_OK):
-        _warn_once(f"cannot write to {folder}: {_UNCACHED}")
+        warn_once(f"cannot write to {folder}: {without}")
         return False
     return True
 
@@ -136,14 +144,14 @@ def _usable_folder(folder: Path) -> bool:
 def _cache_folder() -> Path | None:
     """The checked cache folder (numba's files go in its __pycache__), None to go uncached."""
     folder = cache_dir()
-    if _usable_folder(folder) and _usable_folder(folder / "__pycache__"):
+    if usable_folder(folder) and usable_folder(folder / "__pycache__"):
         return folder
     return None
 
 
 def _kernel_folder(folder: Path | None) -> Path | None:
     """The checked folder of the kernels' numba files, inside the cache folder, or None."""
-    if folder is None or not _usable_folder(folder / "kernels"):
+    if folder is None or not usable_folder(folder / "kernels"):
         return None
     return folder / "kernels"
 
@@ -175,10 +183,10 @@ def _write_once(path: Path, text: str) -> bool:
         if path.exists():
             if path.read_bytes() == text.encode():
                 return True
-            _warn_once(f"{path} was damaged: written again")
+            warn_once(f"{path} was damaged: written again")
         write_text_atomic(path, text)
     except OSError as exc:
-        _warn_once(f"cannot write {path} ({_reason(exc)}): {_UNCACHED}")
+        warn_once(f"cannot write {path} ({reason(exc)}): {_UNCACHED}")
         return False
     return True
 
@@ -221,7 +229,7 @@ class _GuardedCache(FunctionCache):
         try:
             return super().load_overload(sig, target_context)
         except Exception as exc:  # unpickling or rebuilding damaged bytes can raise anything
-            _warn_once(f"damaged numba cache {self._base()}.* ({_reason(exc)}): compiling again")
+            warn_once(f"damaged numba cache {self._base()}.* ({reason(exc)}): compiling again")
             self._discard()
             return None
 
@@ -229,7 +237,7 @@ class _GuardedCache(FunctionCache):
         try:
             super().save_overload(sig, data)
         except Exception as exc:  # the compiled code is good: only the next process pays
-            _warn_once(f"cannot write {self._base()}.* ({_reason(exc)}): {_UNCACHED}")
+            warn_once(f"cannot write {self._base()}.* ({reason(exc)}): {_UNCACHED}")
 
     def _base(self) -> Path:
         """This function's cache files, less their ending: '.nbi' (index) or '.N.nbc' (data)."""
@@ -522,9 +530,9 @@ def _with_disk_cache(loop: Any, before_compiling: _BeforeCompiling) -> Any:
     try:
         loop._cache = _LoopCache(loop.py_func, before_compiling)
     except (OSError, RuntimeError) as exc:  # RuntimeError: numba found no cache locator
-        _warn_once(
+        warn_once(
             f"no place for numba's cache of {loop.py_func.__code__.co_filename} "
-            f"({_reason(exc)}): {_UNCACHED}"
+            f"({reason(exc)}): {_UNCACHED}"
         )
     return loop
 

@@ -172,6 +172,9 @@ class Drawer(forking.ClosedOnExit):
     context manager: leaving it stops the worker."""
 
     def __init__(self, processes: int | None = None, ahead: bool = True) -> None:
+        from ltvff import figure_cache
+
+        figure_cache.folder()  # refused or warned of before the job runs, and before the fork
         wanted = PROCESSES if processes is None else processes
         count = min(wanted, os.cpu_count() or 1) if forking.fork_safe() else 0
         self._worker: BaseProcess | None = None

@@ -10,8 +10,8 @@ drawing's module, and of matplotlib's font list and every font file in it. The d
 finds the environment (it has matplotlib; the job's process does not import it) and tells the
 job, which copies the figures kept and sends only the others to be drawn (ltvff.drawing). A
 PNG is kept in `figures/` of the compile cache folder (blocks.loop_cache.cache_dir), or in
-$LTVFF_FIGURE_CACHE (0: none kept, every figure drawn), written atomically, the KEPT most
-recently used.
+$LTVFF_FIGURE_CACHE (0: none kept, every figure drawn), a folder of the user's alone (a figure
+found there is copied as theirs), written atomically, the KEPT most recently used.
 """
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ import sys
 from pathlib import Path
 
 from blocks.files import atomic_write
-from blocks.loop_cache import cache_dir
+from blocks.loop_cache import CACHE_ENV as LOOP_CACHE_ENV
+from blocks.loop_cache import cache_dir, reason, usable_folder, warn_once
 
 TYPE_CHECKING = False
 if TYPE_CHECKING:
@@ -37,15 +38,20 @@ KEPT = 256  # figures, ~100 kB each
 PACKAGES = frozenset({"blocks", "controllers", "plants", "ltvff"})  # whose code draws
 PNG_END = b"IEND\xaeB`\x82"  # the last chunk of every complete PNG
 _NAME_LENGTH = 64 + len(".png")
+NONE_KEPT = "every figure drawn, none kept"
 
 
 def folder() -> Path | None:
-    """Where figures are kept: $LTVFF_FIGURE_CACHE, else figures/ in the compile cache; None
-    with LTVFF_FIGURE_CACHE=0."""
+    """Where figures are kept: $LTVFF_FIGURE_CACHE, else figures/ in the compile cache, created
+    the user's alone and refused (an error naming the variable that chose it) when another
+    user may write to it: a figure found there is copied as the user's own. None with
+    LTVFF_FIGURE_CACHE=0, and after a warning when it cannot be written to."""
     chosen = os.environ.get(CACHE_ENV)
     if chosen == "0":
         return None
-    return Path(chosen) if chosen else cache_dir() / "figures"
+    place = Path(chosen) if chosen else cache_dir() / "figures"
+    setting = CACHE_ENV if chosen else LOOP_CACHE_ENV
+    return place if usable_folder(place, setting, NONE_KEPT, "figures shown as yours") else None
 
 
 def payload(task: FigureTask) -> bytes:
@@ -139,17 +145,17 @@ def copy_kept(figure_key: str, target: Path) -> bool:
 def keep(figure_key: str, drawn: Path) -> None:
     """Keep the figure drawn in `drawn` under `figure_key` (atomically; beyond KEPT figures the
     least recently used go). A cache that cannot be written is left alone: the figure is
-    drawn, only not kept."""
+    drawn, only not kept (after a warning)."""
     place = folder()
     if place is None:
         return
+    target = place / f"{figure_key}.png"
     try:
-        place.mkdir(parents=True, exist_ok=True)
-        with atomic_write(place / f"{figure_key}.png", suffix=".png") as tmp:
+        with atomic_write(target, suffix=".png") as tmp:
             shutil.copyfile(drawn, tmp)
         _forget_beyond(place, KEPT)
-    except OSError:
-        pass
+    except OSError as exc:
+        warn_once(f"cannot write {target} ({reason(exc)}): {NONE_KEPT}")
 
 
 def _forget_beyond(place: Path, kept: int) -> None:

@@ -6,13 +6,17 @@ KEPT; LTVFF_FIGURE_CACHE=0 keeps none."""
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import textwrap
+import warnings
 from pathlib import Path
 
 import matplotlib as mpl
 import numpy as np
 import pytest
 
+from blocks.loop_cache import CacheWarning
 from ltvff import figure_cache
 from ltvff.drawing import FigureTask
 
@@ -126,5 +130,33 @@ def test_none_kept_when_told_or_when_it_cannot_be_written(tmp_path, monkeypatch,
     monkeypatch.setenv(figure_cache.CACHE_ENV, setting)
     drawn = tmp_path / "drawn.png"
     drawn.write_bytes(b"png" + figure_cache.PNG_END)
-    figure_cache.keep("a" * 64, drawn)  # no error: the figure is drawn, only not kept
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        figure_cache.keep("a" * 64, drawn)  # no error: the figure is drawn, only not kept
+    told = [str(w.message) for w in caught if issubclass(w.category, CacheWarning)]
+    if setting == "0":
+        assert told == []
+    else:  # said, once per process
+        assert len(told) == 1 and "cannot create" in told[0] and "none kept" in told[0], told
     assert not figure_cache.copy_kept("a" * 64, tmp_path / "copy.png")
+
+
+def test_a_figure_folder_others_may_write_to_is_refused_before_the_run(tmp_path) -> None:
+    """A figure found in the folder is copied as the user's: one another user could plant is
+    refused, in one line naming the variable, before anything runs or is written."""
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    shared.chmod(0o777)
+    out = tmp_path / "out"
+    done = subprocess.run(
+        [sys.executable, "-m", "ltvff.cli", "run", "--no-rerun", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        env={**os.environ, figure_cache.CACHE_ENV: str(shared)},
+        timeout=600,
+    )
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "writable by others" in lines[0], done.stderr
+    assert figure_cache.CACHE_ENV in lines[0] and "Traceback" not in done.stderr
+    assert not out.exists() and list(shared.iterdir()) == []
