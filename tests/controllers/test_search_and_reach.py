@@ -110,4 +110,4 @@ def test_the_compiled_exact_steps_are_the_definitions_to_the_bit() -> None:
         for k1, k2 in cases:
             real, imag, steps = _exact_steps(k1, k2, Ts)
             assert (complex(real, imag), steps) == _exact_by_definition(k1, k2, Ts), (k1, k2)
-    assert _exact_steps_at(math.nan, 1.0, 1e-4)[1] != _exact_steps_at(math.nan, 1.0, 1e-4)[1]
+    assert math.isnan(_exact_steps_at(math.nan, 1.0, 1e-4)[1])  # non-finite gains: by definition
